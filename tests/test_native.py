@@ -1,0 +1,220 @@
+"""Native (MuJoCo C, float64) backend: the same physics as the MJX path.
+
+* against reference_c.CStepper (MuJoCo C + the JAX laws, both float64): the laws are ported
+  exactly -> max |qpos| difference over 0.2 s below QPOS_TOL_C;
+* against the float32 MJX rollout over 1.5 s: head peak force, final posture and status (the
+  tolerances of test_native_matches_mjx_float32);
+* lanes of different statures in one batch, block size, and the missing-compiler error.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import TEST_DURATION_S, TEST_EVERY, lying_supine_qpos
+from fallsweep import Environment, Subject
+from fallsweep import native as native_lib
+from fallsweep.physics import dynamics, native, rollout
+from fallsweep.physics.batch import FallInputs
+from fallsweep.physics.reference_c import CStepper
+from fallsweep.scenario import Scenario
+
+#: native vs CStepper, float64 both, same laws: max |qpos| difference over 0.2 s (m, rad)
+QPOS_TOL_C = 1e-8
+
+
+def _inputs(model, qpos, qvel, params=None, ctrl=None, settle=False):
+    """Batched (1 fall) FallInputs as rollout.simulate builds them (float32 leaves)."""
+    params = dynamics.default_params(model) if params is None else params
+    ctrl = dynamics.no_controls() if ctrl is None else ctrl
+    inp = FallInputs(qpos=np.asarray(qpos), qvel=np.asarray(qvel),
+                     start_z=model.environment.standing_height_m, settle=float(settle),
+                     ctrl=ctrl, params=params, body=rollout.model_body_fields(model))
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[None], dynamics.canonical(inp))
+
+
+def _stack(*inps):
+    return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *inps)
+
+
+def _lane64(inputs, i):
+    """Lane i's params and controls as float64 JAX arrays (the values the C code gets)."""
+    one = jax.tree_util.tree_map(lambda a: np.asarray(a)[i], inputs)
+    f = lambda a: jnp.asarray(a, jnp.float64 if np.issubdtype(a.dtype, np.floating) else a.dtype)
+    return jax.tree_util.tree_map(f, one.params), jax.tree_util.tree_map(f, one.ctrl)
+
+
+def _compare_with_cstepper(model_for_static, static, inputs, n_steps, head):
+    """Max |qpos| difference per lane between the native batch and CStepper (float64), each
+    CStepper on the lane's own model fields; also the largest contact forces seen."""
+    nb = native.NativeBatch(static, model_for_static, inputs, head)
+    q_native = [nb.qpos]
+    recs = []
+    for _ in range(n_steps):
+        recs.append(nb.split(nb.step(1)))
+        q_native.append(nb.qpos)
+    q_native = np.array(q_native)                        # (T + 1, B, nq)
+    errs = []
+    with jax.enable_x64(True):
+        for i in range(nb.n):
+            params, ctrl = _lane64(inputs, i)
+            st = CStepper(model_for_static, params, ctrl, static)
+            st.m = nb.models[i]                          # the lane's BodyFields
+            st.reset(q_native[0, i], np.asarray(inputs.qvel[i], float))
+            q = [st.d.qpos.copy()]
+            for _ in range(n_steps):
+                st.step()
+                q.append(st.d.qpos.copy())
+            errs.append(np.abs(np.array(q) - q_native[:, i]).max())
+    env = np.max([r["env_force"][:, 0] for r in recs], axis=0)       # (B, G)
+    self_f = np.max([r["self_force"][:, 0] for r in recs], axis=0)
+    return np.array(errs), env, self_f
+
+
+def test_native_matches_cstepper_float64(floor_model, platform_model):
+    """Contacts of every kind (platform, floor, wall, railing, self-contact), a push and a
+    set-up drive: native and CStepper agree to QPOS_TOL_C over 0.2 s."""
+    n = int(round(0.2 / floor_model.dt))
+    static = dynamics.static_of(platform_model)
+    torso = platform_model.segment_index("upper_torso")
+    dof = {name: i for i, name in enumerate(platform_model.dof_names)}
+    # A: standing on the platform, pushed forward, right arm driven up, left knee bent
+    q0 = platform_model.standing_qpos()
+    target = q0[7:].copy()
+    target[dof["r_shoulder_flexion"]] = np.deg2rad(80.0)
+    target[dof["l_knee_flexion"]] = np.deg2rad(40.0)
+    mask = np.zeros(26)
+    mask[[dof["r_shoulder_flexion"], dof["l_knee_flexion"]]] = 1.0
+    ctrl = dynamics.no_controls(q0[7:])._replace(
+        push_segment=torso, push_force_N=np.array([400.0, 50.0, 0.0]),
+        push_point_m=np.array([0.0, 0.0, 0.1]), push_t0_s=0.02, push_duration_s=0.1,
+        drive_mask=mask, drive_target_rad=target, drive_duration_s=0.12)
+    a = _inputs(platform_model, q0, np.zeros(32), ctrl=ctrl, settle=True)
+    # B: lying face up just above the floor, dropping onto it, arms driven into the torso
+    # (self-contact), with the left hip locked
+    qb = lying_supine_qpos(floor_model)
+    qb[2] += 0.03
+    vb = np.zeros(32)
+    vb[2] = -0.8
+    tb = qb[7:].copy()
+    mb = np.zeros(26)
+    for s in ("r_", "l_"):
+        tb[dof[s + "shoulder_abduction"]] = np.deg2rad(-25.0)
+        mb[dof[s + "shoulder_abduction"]] = 1.0
+    lock = np.zeros(26)
+    lock[dof["l_hip_flexion"]] = 1.0
+    ctrl_b = dynamics.no_controls(qb[7:])._replace(drive_mask=mb, drive_target_rad=tb,
+                                                   drive_duration_s=0.2, lock_mask=lock)
+    b = _inputs(floor_model, qb, vb, ctrl=ctrl_b)
+    # C, D: tipping forward into a wall, into a railing (scene params are per fall)
+    vc = np.zeros(32)
+    vc[4] = 2.5
+    lanes = []
+    for scene in (dict(wall_on=1.0, wall_x_m=0.32),
+                  dict(railing_on=1.0, railing_x_m=0.22, railing_z_m=1.05, railing_radius_m=0.03)):
+        pc = dynamics.default_params(floor_model)
+        pc = pc._replace(scene=pc.scene._replace(**scene))
+        lanes.append(_inputs(floor_model, floor_model.standing_qpos(), vc, params=pc))
+    inputs = _stack(a, b, *lanes)
+    errs, env, self_f = _compare_with_cstepper(platform_model, static, inputs, n,
+                                               platform_model.segment_index("head"))
+    print("ERRS", errs, env.max(axis=1), self_f.max(axis=1))
+    # the contacts the test means to cover did act
+    assert env[0].max() > 300.0                 # feet on the platform
+    assert env[1].max() > 1000.0                # the back on the floor
+    assert self_f[1].max() > 1.0                # arms against the torso
+    assert env[2, floor_model.segment_index("head")] > 1000.0       # head on the wall
+    assert env[3, floor_model.segment_index("central_torso")] > 1000.0  # chest on the railing
+    assert errs.max() < QPOS_TOL_C, errs
+
+
+def test_native_matches_mjx_float32(floor_model):
+    """Float32 MJX vs float64 native over TEST_DURATION_S = 1.5 s (one MJX compile, shared with
+    test_engines): the trajectories separate chaotically after the impacts, so the check is on
+    what a sweep reports.  Tolerances: head peak force within 25 % relative, final segment CoM
+    positions within 0.15 m, the same status; before the first impact (0.1 s) max |qpos|
+    difference below 1e-3 (m, rad)."""
+    model = floor_model
+    static = dynamics.static_of(model)
+    head, torso = model.segment_index("head"), model.segment_index("upper_torso")
+    params = dynamics.default_params(model)
+    rng = np.random.default_rng(11)
+    cases = []
+    for wy, wx in ((2.0, 0.0), (-1.8, 0.3), (0.4, 1.6)):     # forward, backward, sideways
+        v = np.zeros(32)
+        v[3], v[4] = wx, wy
+        v[6:] = rng.normal(0, 0.2, 26)
+        cases.append(v)
+    n = int(round(TEST_DURATION_S / model.dt))
+    n = (n // TEST_EVERY) * TEST_EVERY
+    q0 = model.standing_qpos()
+    inputs = _stack(*[_inputs(model, q0, v, params, settle=True) for v in cases])
+    res_n = native.rollouts_native(static, model, inputs, n, head, torso)
+    nb = native.NativeBatch(static, model, inputs, head)
+    early = int(round(0.1 / model.dt)) // TEST_EVERY
+    q_early = []
+    for _ in range(early):
+        q_early.append(nb.qpos)
+        nb.step(TEST_EVERY, record=False)
+    for i, v in enumerate(cases):
+        res_j, traj = rollout.simulate(model, q0, v, params, dynamics.no_controls(),
+                                       TEST_DURATION_S, every=TEST_EVERY, settle=True)
+        qj = np.asarray(traj.qpos, float)[:early]
+        assert np.abs(qj - np.array(q_early)[:, i]).max() < 1e-3
+        pj, pn = float(res_j["peak_force"][head]), float(res_n["peak_force"][i, head])
+        assert pj > 1000.0 and pn > 1000.0, (pj, pn)          # the head did hit the floor
+        assert abs(pn - pj) <= 0.25 * pj, (i, pn, pj)
+        dpos = np.abs(np.asarray(res_j["xipos"]) - res_n["xipos"][i]).max()
+        assert dpos < 0.15, (i, dpos)
+        assert int(res_j["status"]) == int(res_n["status"][i])
+        assert res_n["qpos"].shape[1:] == np.shape(res_j["qpos"])
+
+
+def test_lanes_with_different_statures():
+    """Falls of 1.55 m / 50 kg and 1.95 m / 100 kg subjects in one batch: each lane steps its
+    own BodyFields (CStepper on those fields agrees to QPOS_TOL_C over 0.05 s), a lane gives
+    the same results alone as in the batch, and the results follow the statures."""
+    sc = Scenario(Subject(1.75, 75.0, "male"), Environment(), 5e-4)
+    rows = pd.DataFrame([dict(stature_m=1.55, mass_kg=50.0, push_force_N=300.0, push_t0_s=0.0,
+                              push_duration_s=0.1, pitch_deg=3.0),
+                         dict(stature_m=1.95, mass_kg=100.0, push_force_N=300.0, push_t0_s=0.0,
+                              push_duration_s=0.1, pitch_deg=3.0)])
+    inputs = sc.inputs(rows)
+    errs, _, _ = _compare_with_cstepper(sc.model, sc.static, inputs, 100, sc.head)
+    assert errs.max() < QPOS_TOL_C, errs
+    n = 600
+    both = native.rollouts_native(sc.static, sc.model, inputs, n, sc.head, sc.torso)
+    alone = native.rollouts_native(sc.static, sc.model,
+                                   jax.tree_util.tree_map(lambda a: a[1:], inputs), n, sc.head,
+                                   sc.torso)
+    for k in ("qpos", "xipos", "peak_force", "head_peak_acc_g", "status"):
+        np.testing.assert_array_equal(both[k][1], alone[k][0])
+    z_head = both["xipos"][:, sc.head, 2]
+    assert z_head[1] - z_head[0] > 0.3            # 0.4 m taller, still near upright at 0.3 s
+
+
+def test_block_size_does_not_change_results(floor_model):
+    model = floor_model
+    static = dynamics.static_of(model)
+    head, torso = model.segment_index("head"), model.segment_index("upper_torso")
+    v = np.zeros(32)
+    v[4] = 2.0
+    inputs = _inputs(model, model.standing_qpos(), v, settle=True)
+    a = native.rollouts_native(static, model, inputs, 450, head, torso, block=200)
+    b = native.rollouts_native(static, model, inputs, 450, head, torso, block=450)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_missing_compiler_is_a_one_line_error(monkeypatch, tmp_path, floor_model):
+    monkeypatch.setenv("FALLSWEEP_CACHE_DIR", str(tmp_path))    # nothing cached there
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setattr(native_lib.shutil, "which", lambda name: None)
+    monkeypatch.setattr(native_lib, "_LIBS", {})
+    inputs = _inputs(floor_model, floor_model.standing_qpos(), np.zeros(32))
+    with pytest.raises(native_lib.NativeBuildError) as e:
+        native.NativeBatch(dynamics.static_of(floor_model), floor_model, inputs, 0)
+    msg = str(e.value)
+    assert "\n" not in msg and "no C compiler" in msg
