@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test install plots clean
+.PHONY: demo test install plots pictures clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,15 @@ test: $(STAMP)
 
 plots: $(STAMP)
 	$(PY) docs/make_joint_plots.py
+
+# the README's figures: a balcony sweep, its plots, and its hardest head impact replayed
+pictures: $(STAMP)
+	$(PY) -m fallsweep.cli run configs/balcony.toml --quiet
+	$(PY) -m fallsweep.cli plot results/balcony --output-dir docs/images
+	$(PY) -m fallsweep.cli replay results/balcony --pick injury.head.peak_force_N \
+		--output-dir results/balcony/replay-readme
+	cp results/balcony/replay-readme/final.png docs/images/final_posture.png
+	cp results/balcony/replay-readme/keyframes.png docs/images/keyframes.png
 
 clean:
 	rm -rf $(VENV) .cache

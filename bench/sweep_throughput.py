@@ -37,7 +37,7 @@ from mujoco import mjx  # noqa: E402
 from fallsweep import Environment, Subject  # noqa: E402
 from fallsweep.body.builder import build_spec  # noqa: E402
 from fallsweep.physics import dynamics  # noqa: E402
-from fallsweep.physics.batch import rollouts  # noqa: E402
+from fallsweep.physics.batch import lower_rollouts, rollouts  # noqa: E402
 from fallsweep.physics.reference_c import CStepper  # noqa: E402
 from fallsweep.scenario import Scenario  # noqa: E402
 
@@ -53,19 +53,20 @@ def bench_mjx(sc, mx, batch, n_steps, repeats):
     inputs = sc.inputs(samples(batch))
     inputs = jax.device_put(inputs)
     t0 = time.perf_counter()
-    lowered = rollouts.lower(sc.static, mx, inputs, n_steps, sc.head, sc.torso)
+    lowered = lower_rollouts(sc.static, mx, inputs, sc.head)
     compiled = lowered.compile()
     t_compile = time.perf_counter() - t0
     mem = compiled.memory_analysis()
     per_fall = None
     if mem is not None:
         per_fall = (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes) / batch
-    out = compiled(mx, inputs)
+    run = lambda: rollouts(sc.static, mx, inputs, n_steps, sc.head, sc.torso)
+    out = run()                   # start/finish programs compile here; advance is cached
     jax.block_until_ready(out)
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        out = compiled(mx, inputs)
+        out = run()
         jax.block_until_ready(out)
         times.append(time.perf_counter() - t0)
     t = min(times)

@@ -4,6 +4,8 @@
   slower with the fusion emitters on and hangs at batch >= 64 with the concurrency-optimised
   scheduler (measured on this project's machines, 2026-12).  jaxlib 0.11.x aborts on the first
   flag, so the flags are set only for jaxlib 0.10.x, and never when the user already set them.
+* MuJoCo's offscreen OpenGL: on a Linux machine without a screen (no DISPLAY / WAYLAND_DISPLAY)
+  ``MUJOCO_GL=egl`` unless the user chose one (MuJoCo reads it when first imported).
 * JAX's persistent compilation cache (``FALLSWEEP_CACHE_DIR``, default ``~/.cache/fallsweep/jax``)
   so that a second process does not pay the 10-45 s MJX compile again.
 """
@@ -11,6 +13,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from importlib import metadata
 
 _CPU_FLAGS = (
@@ -39,6 +42,9 @@ def configure() -> None:
         "FALLSWEEP_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "fallsweep", "jax")
     )
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", cache)
+    if (sys.platform.startswith("linux") and not os.environ.get("DISPLAY")
+            and not os.environ.get("WAYLAND_DISPLAY")):
+        os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 

@@ -1,4 +1,4 @@
-"""Command line: ``fallsweep run | validate | inverse | demo | export-mjcf``."""
+"""Command line: ``fallsweep run | replay | plot | validate | inverse | demo | export-mjcf``."""
 
 from __future__ import annotations
 
@@ -38,6 +38,52 @@ def _cmd_run(args) -> int:
     df = run_sweep(cfg, output_dir=args.output_dir, progress=not args.quiet)
     out = Path(args.output_dir or cfg.output_dir) / cfg.name / "results.parquet"
     _print_table(df, out)
+    return 0
+
+
+def _cmd_replay(args) -> int:
+    from pathlib import Path
+
+    from fallsweep.replay import replay, write_outputs
+
+    row = args.row
+    if row is None:
+        from fallsweep.replay import pick_row
+        row = pick_row(args.results, args.pick)
+        args.row = row
+    rp = replay(args.results, row, every=args.every)
+    out = Path(args.output_dir) if args.output_dir else (
+        Path(rp.source).parent / "replay" / f"row-{args.row:05d}")
+    files = write_outputs(rp, out, video=None if args.no_video else args.video)
+    r = rp.table_row
+    print(f"row {args.row} (sample_id {int(r['sample_id'])}): {r['status']}, "
+          f"{r['final.label']}, head peak {float(r['injury.head.peak_force_N']) / 1e3:.1f} kN")
+    if rp.exact:
+        print(f"replay reproduces the table row exactly ({len(rp.replayed_row)} columns)")
+    else:
+        print(f"fallsweep: error: replay differs from the table in {len(rp.mismatches)} "
+              f"column(s): {', '.join(rp.mismatches[:5])}", file=sys.stderr)
+    for k, v in files.items():
+        print(f"  {k:10s} {v}")
+    return 0 if rp.exact else 1
+
+
+def _cmd_plot(args) -> int:
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    from fallsweep import plots
+    from fallsweep.replay import load_table
+
+    df, rec, path = load_table(args.results)
+    out = Path(args.output_dir) if args.output_dir else path.parent / "plots"
+    edge = rec.get("config", {}).get("environment", {}).get("platform_edge_x_m")
+    has_platform = rec.get("config", {}).get("environment", {}).get("platform_height_m")
+    for name, fig in (("distributions", plots.distributions(df)),
+                      ("ground_plan", plots.ground_plan(df, edge_x_m=edge if has_platform else None))):
+        print(f"  {name:14s} {plots.save_figure(fig, out / f'{name}.png')}")
+        plt.close(fig)
     return 0
 
 
@@ -106,6 +152,24 @@ def main(argv=None) -> int:
     r.add_argument("--output-dir", default=None, help="results root (default: the config's output_dir)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(fn=_cmd_run)
+    rp = sub.add_parser("replay", help="re-simulate one row of a results table (checked bit for "
+                                       "bit) and write its pictures, animation and MJCF")
+    rp.add_argument("results", help="results table (results.parquet, ranked.parquet) or run folder")
+    which = rp.add_mutually_exclusive_group(required=True)
+    which.add_argument("--row", type=int, help="row of the table (0-based)")
+    which.add_argument("--pick", metavar="COLUMN[:min]",
+                       help="the unflagged row with the largest (or :min smallest) COLUMN, "
+                            "e.g. injury.head.peak_force_N")
+    rp.add_argument("--every", type=int, default=10, help="trajectory sample every N steps")
+    rp.add_argument("--video", default="gif", choices=("gif", "mp4"), help="animation format")
+    rp.add_argument("--no-video", action="store_true", help="skip the animation")
+    rp.add_argument("--output-dir", default=None,
+                    help="default: <table folder>/replay/row-NNNNN/")
+    rp.set_defaults(fn=_cmd_replay)
+    pl = sub.add_parser("plot", help="distributions and ground plan of a results table (PNG)")
+    pl.add_argument("results", help="results table or run folder")
+    pl.add_argument("--output-dir", default=None, help="default: <table folder>/plots/")
+    pl.set_defaults(fn=_cmd_plot)
     v = sub.add_parser("validate", help="seed Table 6, head drop, falls from height (--full: more falls, convergence)")
     v.add_argument("--full", action="store_true")
     v.add_argument("--output-dir", default="results")
@@ -140,7 +204,7 @@ def main(argv=None) -> int:
         print(f"fallsweep: error: {exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:
-        if type(exc).__name__ in ("ResultsError", "SweepInterrupted"):
+        if type(exc).__name__ in ("ResultsError", "SweepInterrupted", "RenderError"):
             print(f"fallsweep: error: {exc}", file=sys.stderr)
             return 2
         raise

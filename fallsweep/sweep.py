@@ -26,7 +26,7 @@ from fallsweep.body.anthropometry import Subject
 from fallsweep.body.environment import Environment
 from fallsweep.body.segments import TREE_ORDER
 from fallsweep.config import SweepConfig, load_config
-from fallsweep.physics.batch import rollouts
+from fallsweep.physics.batch import lower_rollouts, rollouts
 from fallsweep.physics.reductions import STATUS
 from fallsweep.posture import LABELS, label_code
 from fallsweep.scenario import Scenario
@@ -63,7 +63,7 @@ def memory_per_fall_bytes(sc: Scenario, mx, n_steps: int, probe: int = 256) -> f
     rows = pd.DataFrame({"sample_id": np.arange(probe)})
     inputs = sc.inputs(rows)
     try:
-        comp = rollouts.lower(sc.static, mx, inputs, n_steps, sc.head, sc.torso).compile()
+        comp = lower_rollouts(sc.static, mx, inputs, sc.head).compile()
         mem = comp.memory_analysis()
     except Exception:  # pragma: no cover - backends without memory analysis
         return None

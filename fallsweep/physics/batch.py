@@ -80,18 +80,24 @@ def initial_data(static: Static, mx: mjx.Model, inp: FallInputs) -> mjx.Data:
     return d.replace(qpos=d.qpos.at[2].add(dz))
 
 
-def rollout(static: Static, mx: mjx.Model, inp: FallInputs, n_steps: int, record_every: int,
-            head: int, torso: int):
-    """One fall.  Returns (results dict, trajectory or None)."""
-    mx = with_body(mx, inp.body)
-    d0 = initial_data(static, mx, inp)
+class State(NamedTuple):
+    """What one fall carries from step to step: MJX data, the reductions, and the last step's
+    sample (so a replay can read the trajectory off the very program the sweep runs)."""
+
+    d: mjx.Data
+    c: red.Carry
+    last: TrajectorySample
+
+
+def _stepper(static: Static, mx: mjx.Model, inp: FallInputs, head: int):
+    """The per-step function (State -> State, TrajectorySample) of one fall."""
     dt = mx.opt.timestep
     n15, n36 = red.hic_windows(float(static.dt))
     b = jnp.asarray(static.body_ids)
     pelvis = 0   # lower_torso is the root segment, first in TREE_ORDER
 
-    def one(state, _):
-        d, c = state
+    def one(state: State):
+        d, c = state.d, state.c
         qpos_t, qvel_t = d.qpos, d.qvel
         d, out = mjx_step(static, mx, d, inp.params, inp.ctrl)
         t = d.time - dt
@@ -102,27 +108,95 @@ def rollout(static: Static, mx: mjx.Model, inp: FallInputs, n_steps: int, record
         sample = TrajectorySample(t, qpos_t, qvel_t, d.xipos[b], com_vel, ang_vel, head_xmat,
                                   out.env_force_N, out.env_depth_m, out.self_force_N,
                                   out.floor_depth_m)
-        return (d, c), sample
+        return State(d, c, sample), sample
 
-    c0 = red.init(n36)
-    if record_every:
-        def block(state, _):
-            state, samples = jax.lax.scan(one, state, None, length=record_every)
-            return state, jax.tree_util.tree_map(lambda a: a[0], samples)
-        (d, c), traj = jax.lax.scan(block, (d0, c0), None, length=n_steps // record_every)
-    else:
-        (d, c), _ = jax.lax.scan(lambda s, x: (one(s, x)[0], None), (d0, c0), None, length=n_steps)
-        traj = None
-    res = red.finalize(c, d.time, d.qpos, d.xipos[b], d.xmat[b[torso]].reshape(3, 3))
+    return one
+
+
+def start(static: Static, mx: mjx.Model, inp: FallInputs, head: int) -> State:
+    """The state of one fall at t = 0 (``last`` holds zeros of a sample's shape)."""
+    mx = with_body(mx, inp.body)
+    d0 = initial_data(static, mx, inp)
+    c0 = red.init(red.hic_windows(float(static.dt))[1])
+    one = _stepper(static, mx, inp, head)
+    shape = jax.eval_shape(lambda s: one(s)[1], State(d0, c0, None))
+    last = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shape)
+    return State(d0, c0, last)
+
+
+def advance(static: Static, mx: mjx.Model, inp: FallInputs, state: State, k, head: int) -> State:
+    """``k`` steps of one fall (k traced: one compiled program for any number of steps, so
+    advancing 10 steps 500 times is bit-for-bit advancing 5,000 steps once)."""
+    mx = with_body(mx, inp.body)
+    one = _stepper(static, mx, inp, head)
+    return jax.lax.fori_loop(0, k, lambda i, s: one(s)[0], state)
+
+
+def finish(static: Static, state: State, torso: int) -> dict:
+    d = state.d
+    b = jnp.asarray(static.body_ids)
+    res = red.finalize(state.c, d.time, d.qpos, d.xipos[b], d.xmat[b[torso]].reshape(3, 3))
     res["time_end"] = d.time
-    return res, traj
+    return res
 
 
-@functools.partial(jax.jit, static_argnames=("static", "n_steps", "head", "torso"))
-def rollouts(static: Static, mx: mjx.Model, inputs: FallInputs, n_steps: int, head: int, torso: int):
-    """A chunk of falls: ``inputs`` leaves have a leading batch axis; reductions only."""
-    fn = lambda inp: rollout(static, mx, inp, n_steps, 0, head, torso)[0]
-    return jax.vmap(fn)(inputs)
+def rollout(static: Static, mx: mjx.Model, inp: FallInputs, n_steps: int, record_every: int,
+            head: int, torso: int):
+    """One fall.  Returns (results dict, trajectory sampled every ``record_every`` steps or
+    None); the steps after the last full record block are simulated, not recorded."""
+    state = start(static, mx, inp, head)
+    if not record_every:
+        return finish(static, advance(static, mx, inp, state, n_steps, head), torso), None
+    one = _stepper(static, with_body(mx, inp.body), inp, head)
+
+    def block(s, _):
+        s, samples = jax.lax.scan(lambda s, x: one(s), s, None, length=record_every)
+        return s, jax.tree_util.tree_map(lambda a: a[0], samples)
+    state, traj = jax.lax.scan(block, state, None, length=n_steps // record_every)
+    state = advance(static, mx, inp, state, n_steps % record_every, head)
+    return finish(static, state, torso), traj
+
+
+@functools.partial(jax.jit, static_argnames=("static", "head"))
+def chunk_start(static: Static, mx: mjx.Model, inputs: FallInputs, head: int) -> State:
+    """Initial states of a chunk of falls (leading batch axis)."""
+    return jax.vmap(lambda inp: start(static, mx, inp, head))(inputs)
+
+
+@functools.partial(jax.jit, static_argnames=("static", "head"), donate_argnames=("state",))
+def chunk_advance(static: Static, mx: mjx.Model, inputs: FallInputs, state: State, k,
+                  head: int) -> State:
+    """``k`` more steps of every fall of a chunk: the sweep's one compiled physics program."""
+    return jax.vmap(lambda inp, s: advance(static, mx, inp, s, k, head))(inputs, state)
+
+
+@functools.partial(jax.jit, static_argnames=("static", "torso"))
+def chunk_finish(static: Static, state: State, torso: int) -> dict:
+    return jax.vmap(lambda s: finish(static, s, torso))(state)
+
+
+def rollouts(static: Static, mx: mjx.Model, inputs: FallInputs, n_steps: int, head: int,
+             torso: int) -> dict:
+    """A chunk of falls: ``inputs`` leaves have a leading batch axis; reductions only.
+
+    Three compiled programs (start, advance, finish); the number of steps is an argument of
+    ``chunk_advance``, not part of its shape, so every duration runs the same program."""
+    state = chunk_start(static, mx, inputs, head)
+    state = chunk_advance(static, mx, inputs, state, jnp.int32(n_steps), head)
+    return chunk_finish(static, state, torso)
+
+
+def lower_rollouts(static: Static, mx: mjx.Model, inputs: FallInputs, head: int):
+    """``chunk_advance`` lowered for a chunk shape (compile time, memory analysis)."""
+    state = jax.eval_shape(lambda i: chunk_start(static, mx, i, head), inputs)
+    return chunk_advance.lower(static, mx, inputs, state, jnp.int32(1), head)
+
+
+def _cache_size() -> int:
+    return chunk_advance._cache_size()
+
+
+rollouts._cache_size = _cache_size
 
 
 @functools.partial(jax.jit, static_argnames=("static", "n_steps", "record_every", "head", "torso"))

@@ -1,0 +1,286 @@
+"""Replay one fall of a results table: the same program, the same inputs, its full trajectory.
+
+``replay(table, row)`` re-simulates row ``row`` (0-based position) of a results table written by
+``fallsweep run`` (``results.parquet``) or by the inverse search (``all.parquet`` /
+``ranked.parquet``), and checks that the replayed row equals the table's row column by column,
+bit for bit.  It can, because:
+
+* the inputs are rebuilt from the row's ``param.*`` columns (Parquet keeps the sampled float64
+  values exactly) by the same ``Scenario`` of the run's recorded config;
+* the fall is simulated in a batch of the run's chunk size, with the same neighbours in the same
+  lanes (for a sweep table: the rows of its chunk, padded like ``run_sweep`` pads; for an
+  inverse table, whose simulation order is not the table's, copies of the row: lanes are
+  independent of their neighbours, which ``tests/test_sweep.py`` checks);
+* the physics program is the sweep's own ``chunk_advance`` (fallsweep.physics.batch), whose
+  number of steps is an argument, so advancing ``every`` steps at a time and reading the state
+  in between is bit-for-bit the sweep's single call; the trajectory is read off the carried
+  state (``State.last``: the last step's sample), not from a second, differently compiled
+  program.
+
+The backend must be the run's (a CPU and a GPU disagree in the last bits, and chaos makes them
+diverge after impacts); a different backend is a one-line error.
+"""
+
+from __future__ import annotations
+
+from fallsweep import _jaxenv  # noqa: F401
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from fallsweep import results as results_io
+
+
+class ReplayError(ValueError):
+    """A table or row that cannot be replayed (one line naming the file or the field)."""
+
+
+#: the trajectory is sampled every REPLAY_EVERY steps by default (5 ms at dt = 0.5 ms)
+REPLAY_EVERY = 10
+
+
+@dataclass
+class Replay:
+    """One replayed fall.
+
+    table_row / replayed_row: the row as stored and as replayed (same columns);
+    mismatches: the columns that differ (empty: bit for bit the same);
+    traj: numpy arrays with a leading time axis (``time_s``, ``qpos``, ``qvel``, ``xipos``,
+    ``com_vel``, ``ang_vel``, ``head_xmat``, ``env_force_N``, ``env_depth_m``, ``self_force_N``,
+    ``floor_depth_m``), the first sample being the initial state;
+    scenario / config / lane_inputs: what built the fall (``lane_inputs`` are the FallInputs of
+    this fall, numpy, without a batch axis)."""
+
+    source: str
+    row: int
+    table_row: pd.Series
+    replayed_row: pd.Series
+    mismatches: list
+    traj: dict
+    config: object
+    scenario: object
+    lane_inputs: object
+    dt: float
+    record: dict = field(default_factory=dict)
+
+    @property
+    def exact(self) -> bool:
+        return not self.mismatches
+
+    def check(self) -> "Replay":
+        """Raise ReplayError unless the replayed row equals the table's row exactly."""
+        if self.mismatches:
+            cols = ", ".join(self.mismatches[:5])
+            raise ReplayError(f"{self.source} row {self.row}: replay differs in "
+                              f"{len(self.mismatches)} column(s): {cols}")
+        return self
+
+    def frame_at(self, t_s: float) -> int:
+        """Index of the trajectory sample nearest to time ``t_s`` (clipped to the record)."""
+        t = self.traj["time_s"]
+        if not np.isfinite(t_s):
+            return len(t) - 1
+        return int(np.clip(np.searchsorted(t, t_s), 0, len(t) - 1))
+
+    def key_times(self) -> dict:
+        """Times (s) of the key frames: start, first contact (the first impact of a segment
+        not in the initial support), peak head force (NaN if the head never touched), rest (or
+        the end of the simulation)."""
+        r = self.table_row
+        firsts = [float(r[c]) for c in r.index
+                  if c.startswith("impact.") and c.endswith(".first_contact_s")
+                  and np.isfinite(r[c])]
+        t_end = float(self.traj["time_s"][-1])
+        rest = float(r.get("rest.time_s", np.nan))
+        return {"start": 0.0,
+                "first contact": min(firsts) if firsts else np.nan,
+                "peak head force": float(r.get("impact.head.peak_time_s", np.nan))
+                if float(r.get("impact.head.peak_force_N", 0.0)) > 0 else np.nan,
+                "rest": rest if np.isfinite(rest) and rest < t_end else t_end}
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, (float, np.floating)) or isinstance(b, (float, np.floating)):
+        try:
+            fa, fb = float(a), float(b)
+        except (TypeError, ValueError):
+            return False
+        return (np.isnan(fa) and np.isnan(fb)) or fa == fb
+    return a == b
+
+
+def _samples_of(df: pd.DataFrame) -> pd.DataFrame:
+    """The sampling-plan rows (parameter names as columns) behind table rows."""
+    cols = {"sample_id": df["sample_id"].to_numpy(np.int64)}
+    for c in df.columns:
+        if c.startswith("param."):
+            cols[c[len("param."):]] = df[c].to_numpy()
+    return pd.DataFrame(cols)
+
+
+def load_table(path) -> tuple[pd.DataFrame, dict, Path]:
+    """(table, run record, file) of a results table; ``path`` may be a run folder."""
+    p = Path(path)
+    if p.is_dir():
+        for name in ("results.parquet", "ranked.parquet", "all.parquet"):
+            if (p / name).exists():
+                p = p / name
+                break
+        else:
+            raise ReplayError(f"{path}: no results.parquet, ranked.parquet or all.parquet in it")
+    if not p.exists():
+        raise ReplayError(f"{path}: no such results table")
+    df, rec = results_io.read_table(p)
+    if "config" not in rec:
+        raise ReplayError(f"{p}: no fallsweep run record in its metadata (not a results table)")
+    return df, rec, p
+
+
+def pick_row(table, spec: str) -> int:
+    """Row of the unflagged fall with the largest ``COLUMN`` (``COLUMN:min``: smallest)."""
+    df, _, path = load_table(table)
+    col, _, how = spec.partition(":")
+    if col not in df.columns:
+        raise ReplayError(f"pick: no column {col!r} in {path}")
+    if how not in ("", "max", "min"):
+        raise ReplayError(f"pick: expected COLUMN, COLUMN:max or COLUMN:min, got {spec!r}")
+    ok = df[~df["status"].isin(("unstable", "penetration"))][col].astype(float)
+    ok = ok[np.isfinite(ok)]
+    if ok.empty:
+        raise ReplayError(f"pick: no unflagged row with a finite {col!r} in {path}")
+    return int(np.flatnonzero(df.index == (ok.idxmin() if how == "min" else ok.idxmax()))[0])
+
+
+def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False) -> Replay:
+    """Re-simulate row ``row`` of the results table ``table`` (path or run folder) and return
+    its :class:`Replay` (trajectory sampled every ``every`` steps)."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    from fallsweep.config import load_config
+    from fallsweep.physics import batch as B
+    from fallsweep.sweep import results_frame, scenario_of
+
+    df, rec, path = load_table(table)
+    if not isinstance(row, (int, np.integer)) or not 0 <= int(row) < len(df):
+        raise ReplayError(f"row: expected an integer in 0..{len(df) - 1}, got {row!r}")
+    if not isinstance(every, (int, np.integer)) or every < 1:
+        raise ReplayError(f"every: expected an integer >= 1, got {every!r}")
+    row = int(row)
+    backend = rec.get("backend")
+    if backend is not None and backend != jax.default_backend():
+        raise ReplayError(f"{path}: simulated on backend {backend!r}, this process runs "
+                          f"{jax.default_backend()!r}; replay on the run's backend")
+    cfg = load_config(rec["config"])
+    inverse = "inverse" in rec
+    if inverse:
+        chunk = int(rec["inverse"].get("batch_size", rec.get("chunk_size_resolved", 1)))
+        from fallsweep.inverse.search import apply_mode_semantics
+        rows = _samples_of(df.iloc[[row]])
+        rows = apply_mode_semantics(rows).reset_index(drop=True)
+        batch = pd.concat([rows] * chunk, ignore_index=True)
+        lane = 0
+    else:
+        chunk = int(rec.get("chunk_size_resolved") or len(df))
+        i = row // chunk
+        part = _samples_of(df.iloc[i * chunk:(i + 1) * chunk]).reset_index(drop=True)
+        pad = chunk - len(part)
+        batch = pd.concat([part] + [part.iloc[[-1]]] * pad, ignore_index=True) if pad else part
+        rows = part
+        lane = row - i * chunk
+    n_steps = int(rec.get("n_steps") or round(cfg.simulation.duration_s / cfg.simulation.dt_s))
+    sc = scenario_of(cfg)
+    mx = mjx.put_model(sc.model.mj_model)
+    inputs = sc.inputs(batch)
+    lane_inputs = jax.tree_util.tree_map(lambda a: np.asarray(a)[lane], inputs)
+    inputs = jax.device_put(inputs)
+
+    state = B.chunk_start(sc.static, mx, inputs, sc.head)
+    take = lambda tree: jax.tree_util.tree_map(lambda a: np.asarray(a[lane]), tree)
+    # initial state, after the settle onto the start surface
+    qs, vs, samples = [np.asarray(state.d.qpos[lane])], [np.asarray(state.d.qvel[lane])], []
+    done = 0
+    while done < n_steps:
+        k = min(every, n_steps - done)
+        state = B.chunk_advance(sc.static, mx, inputs, state, jnp.int32(k), sc.head)
+        done += k
+        qs.append(np.asarray(state.d.qpos[lane]))
+        vs.append(np.asarray(state.d.qvel[lane]))
+        samples.append(take(state.last))
+        if progress and len(samples) % 100 == 0:
+            print(f"replay: {done}/{n_steps} steps", flush=True)
+    res = B.chunk_finish(sc.static, state, sc.torso)
+    res = {k: np.asarray(v)[: len(rows)] for k, v in res.items()}
+    frame = results_frame(rows.reset_index(drop=True), res, sc)
+    replayed = frame.iloc[lane]
+    stored = df.iloc[row]
+    cols = [c for c in frame.columns if c in df.columns and c != "sample_id"]
+    mismatches = [c for c in cols if not _same(stored[c], replayed[c])]
+
+    # sample j >= 1: the state after block j (qpos, qvel) and that block's last step (the
+    # rest); sample 0 is the initial state, shown with the first step's forces
+    dt = float(cfg.simulation.dt_s)
+    traj = {k: np.stack([getattr(s, k) for s in samples]) for k in samples[0]._fields}
+    out = {"time_s": np.concatenate([[0.0], traj["time_s"] + dt]),
+           "qpos": np.stack(qs), "qvel": np.stack(vs)}
+    for k in traj:
+        if k not in out:
+            out[k] = np.concatenate([traj[k][:1], traj[k]])
+    return Replay(str(path), row, stored, replayed, mismatches, out, cfg, sc, lane_inputs, dt,
+                  rec)
+
+
+def write_outputs(rp: Replay, out_dir, *, video: str | None = "gif") -> dict:
+    """Everything ``fallsweep replay`` writes for one replayed fall, into ``out_dir``:
+    ``final.png`` (side and top view), ``keyframes.png``, ``fall.gif`` / ``fall.mp4``,
+    ``forces.png``, ``candidate.xml`` (MJCF with keyframes start / final),
+    ``trajectory.parquet`` and ``replay.json`` (source, row, exact, mismatching columns).
+    Returns {name: path}."""
+    import json
+
+    from fallsweep import plots, render
+
+    out = Path(out_dir)
+    files = {"final": render.final_posture(rp, out / "final.png"),
+             "keyframes": render.key_frames(rp, out / "keyframes.png")}
+    if video:
+        files["animation"] = render.animation(rp, out / f"fall.{video}")
+    import matplotlib.pyplot as plt
+
+    fig = plots.contact_forces(rp)
+    files["forces"] = plots.save_figure(fig, out / "forces.png")
+    plt.close(fig)
+    files["mjcf"] = render.write_mjcf(rp, out / "candidate.xml")
+    files["trajectory"] = results_io.write_table_atomic(trajectory_frame(rp),
+                                                        out / "trajectory.parquet",
+                                                        {"source": rp.source, "row": rp.row})
+    summary = {"source": rp.source, "row": rp.row, "sample_id": int(rp.table_row["sample_id"]),
+               "exact": rp.exact, "mismatches": rp.mismatches,
+               "key_times_s": rp.key_times(), "files": {k: str(v) for k, v in files.items()}}
+    results_io.write_json_atomic(summary, out / "replay.json")
+    files["summary"] = out / "replay.json"
+    return files
+
+
+def trajectory_frame(rp: Replay) -> pd.DataFrame:
+    """The replayed trajectory as a flat table: time, root, joint angles (deg), segment CoM
+    positions and environment contact forces."""
+    from fallsweep.body.segments import TREE_ORDER
+
+    tr = rp.traj
+    cols = {"time_s": tr["time_s"]}
+    for i, a in enumerate("xyz"):
+        cols[f"root.{a}_m"] = tr["qpos"][:, i]
+    for i, a in enumerate(("qw", "qx", "qy", "qz")):
+        cols[f"root.{a}"] = tr["qpos"][:, 3 + i]
+    for i, name in enumerate(rp.scenario.model.dof_names):
+        cols[f"joint.{name}_deg"] = np.degrees(tr["qpos"][:, 7 + i])
+    for g, seg in enumerate(TREE_ORDER):
+        for i, a in enumerate("xyz"):
+            cols[f"{seg}.{a}_m"] = tr["xipos"][:, g, i]
+        cols[f"{seg}.env_force_N"] = tr["env_force_N"][:, g]
+    return pd.DataFrame(cols)

@@ -1,0 +1,127 @@
+"""Replay of a results-table row: bit for bit the table's reductions (checked, and a tampered
+table is caught), the trajectory ends in the table's final state, and the pictures, animation,
+MJCF and plots are written and not empty.  Same compiled chunk program as test_sweep (chunks
+of 4; the number of steps is an argument of the program)."""
+
+import json
+
+import mujoco
+import numpy as np
+import pandas as pd
+import pytest
+from PIL import Image
+
+from fallsweep import plots
+from fallsweep.cli import main
+from fallsweep.replay import ReplayError, pick_row, replay, write_outputs
+from fallsweep.results import read_table, write_table_atomic
+from fallsweep.sweep import run_sweep
+
+LEDGE = {
+    "name": "ledge_replay", "plan": "sobol", "n_samples": 6, "seed": 4, "chunk_size": 4,
+    "simulation": {"duration_s": 1.2},
+    "environment": {"platform_height_m": 1.0, "platform_edge_x_m": 0.25},
+    "space": {"vx_mps": {"range": [0.6, 1.4]}, "pitch_deg": 8.0,
+              "push_force_N": {"range": [0.0, 300.0]}, "stature_m": {"range": [1.6, 1.9]}},
+}
+
+
+def content_fraction(path) -> float:
+    a = np.asarray(Image.open(path).convert("RGB"), dtype=np.int16).reshape(-1, 3)
+    vals, counts = np.unique(a, axis=0, return_counts=True)
+    return float(np.mean(np.abs(a - vals[np.argmax(counts)]).sum(axis=1) > 30))
+
+
+@pytest.fixture(scope="module")
+def ledge(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ledge")
+    df = run_sweep(LEDGE, output_dir=out, progress=False)
+    return df, out / "ledge_replay" / "results.parquet"
+
+
+@pytest.fixture(scope="module")
+def replayed(ledge):
+    df, table = ledge
+    return replay(table, 5)          # second chunk, padded with copies of its last row
+
+
+def test_replayed_row_equals_the_table_row_bit_for_bit(ledge, replayed):
+    df, _ = ledge
+    rp = replayed
+    assert rp.exact, rp.mismatches
+    assert rp.check() is rp
+    assert len(rp.replayed_row) == len(df.columns)
+    for c in df.columns:
+        a, b = df.iloc[5][c], rp.replayed_row[c]
+        assert (a == b) or (isinstance(a, float) and np.isnan(a) and np.isnan(b)), c
+    # the kept trajectory ends in the table's final state (exactly: the same program's state)
+    q = rp.traj["qpos"][-1]
+    assert q[0] == np.float32(df.iloc[5]["final.root.x_m"])
+    assert np.float32(np.degrees(q[7])) == np.float32(df.iloc[5][f"final.joint.{rp.scenario.model.dof_names[0]}_deg"])
+    assert rp.traj["time_s"][-1] == pytest.approx(LEDGE["simulation"]["duration_s"], abs=1e-3)
+    # every sample of the trajectory is a real state (the body falls, the head moves)
+    assert np.ptp(rp.traj["xipos"][:, 0, 2]) > 0.3
+
+
+def test_a_tampered_table_is_caught(ledge, tmp_path):
+    df, table = ledge
+    bad, rec = read_table(table)
+    bad.loc[1, "injury.hic15"] = bad.loc[1, "injury.hic15"] + 1.0
+    path = write_table_atomic(bad, tmp_path / "results.parquet", rec)
+    rp = replay(path, 1)
+    assert rp.mismatches == ["injury.hic15"]
+    with pytest.raises(ReplayError, match="injury.hic15"):
+        rp.check()
+    assert main(["replay", str(path), "--row", "1", "--no-video",
+                 "--output-dir", str(tmp_path / "out")]) == 1
+
+
+def test_bad_rows_and_backends_are_one_line_errors(ledge, tmp_path):
+    _, table = ledge
+    with pytest.raises(ReplayError, match=r"^row: expected an integer in 0\.\.5"):
+        replay(table, 6)
+    df, rec = read_table(table)
+    rec["backend"] = "gpu"
+    other = write_table_atomic(df, tmp_path / "gpu.parquet", rec)
+    with pytest.raises(ReplayError, match="backend 'gpu'"):
+        replay(other, 0)
+    with pytest.raises(ReplayError, match="no such results table"):
+        replay(tmp_path / "missing.parquet", 0)
+    with pytest.raises(ReplayError, match="no column"):
+        pick_row(table, "injury.nothing")
+
+
+def test_pick_row_takes_the_largest_unflagged_value(ledge):
+    df, table = ledge
+    r = pick_row(table, "injury.head.peak_force_N")
+    ok = df[~df["status"].isin(["unstable", "penetration"])]
+    assert df.iloc[r]["injury.head.peak_force_N"] == ok["injury.head.peak_force_N"].max()
+    r = pick_row(table, "landing.pelvis.distance_m:min")
+    assert df.iloc[r]["landing.pelvis.distance_m"] == ok["landing.pelvis.distance_m"].min()
+
+
+def test_pictures_animation_and_mjcf_are_written(replayed, tmp_path):
+    files = write_outputs(replayed, tmp_path / "rp", video="gif")
+    for k in ("final", "keyframes", "forces"):
+        assert content_fraction(files[k]) > 0.05, k
+    gif = Image.open(files["animation"])
+    assert gif.n_frames >= 25      # 1.2 s at 25 frames/s
+    m = mujoco.MjModel.from_xml_path(str(files["mjcf"]))
+    assert m.nkey == 2 and m.nv == 32
+    np.testing.assert_allclose(m.key_qpos[1], replayed.traj["qpos"][-1], atol=1e-6)
+    traj = pd.read_parquet(files["trajectory"])
+    assert len(traj) == len(replayed.traj["time_s"]) and "head.env_force_N" in traj.columns
+    summary = json.loads(files["summary"].read_text())
+    assert summary["exact"] is True and summary["row"] == 5
+
+
+def test_sweep_plots_hold_data(ledge, tmp_path):
+    df, table = ledge
+    for fig in (plots.distributions(df), plots.ground_plan(df, edge_x_m=0.25),
+                plots.posture_overlay(df.head(3))):
+        assert plots.figure_has_data(fig)
+    empty = plots.distributions(df.iloc[:0])
+    assert not plots.figure_has_data(empty)
+    assert main(["plot", str(table), "--output-dir", str(tmp_path)]) == 0
+    for name in ("distributions", "ground_plan"):
+        assert content_fraction(tmp_path / f"{name}.png") > 0.03
