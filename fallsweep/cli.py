@@ -35,7 +35,8 @@ def _cmd_run(args) -> int:
     from fallsweep.sweep import run_sweep
 
     cfg = load_config(args.config, args.set or ())
-    df = run_sweep(cfg, output_dir=args.output_dir, progress=not args.quiet)
+    df = run_sweep(cfg, output_dir=args.output_dir, progress=not args.quiet,
+                   devices=args.devices, ray_address=args.ray)
     out = Path(args.output_dir or cfg.output_dir) / cfg.name / "results.parquet"
     _print_table(df, out)
     return 0
@@ -151,6 +152,11 @@ def main(argv=None) -> int:
                    help="override a config key, e.g. --set subject.stature_m=1.80 (repeatable)")
     r.add_argument("--output-dir", default=None, help="results root (default: the config's output_dir)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--devices", default="all", metavar="all|N",
+                   help="local devices that run chunks: all (default) or the first N")
+    r.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="run the chunks as tasks on a Ray cluster: auto, HOST:PORT, "
+                        "ray://HOST:10001, or local (pip install 'fallsweep[ray]')")
     r.set_defaults(fn=_cmd_run)
     rp = sub.add_parser("replay", help="re-simulate one row of a results table (checked bit for "
                                        "bit) and write its pictures, animation and MJCF")

@@ -169,23 +169,48 @@ class SweepInterrupted(RuntimeError):
 
 
 def run_sweep(config, overrides=(), *, output_dir=None, progress: bool = True,
-              stop_after_chunks: int | None = None) -> pd.DataFrame:
-    """Run (or resume) a sweep and return its results table (also in results.parquet)."""
+              stop_after_chunks: int | None = None, devices="all",
+              ray_address: str | None = None) -> pd.DataFrame:
+    """Run (or resume) a sweep and return its results table (also in results.parquet).
+
+    devices: local devices that run chunks, ``"all"`` (default; one on a one-device host), N
+    (the first N) or a list of jax Devices; every device runs whole chunks of the same program,
+    so the table does not depend on it (fallsweep.scaleout).  ray_address: run the chunks as
+    tasks on that Ray cluster (``"auto"``, ``host:port``, ``ray://...``, ``"local"``) instead."""
+    from fallsweep import scaleout
+
     cfg = config if isinstance(config, SweepConfig) else load_config(config, overrides)
+    devs = scaleout.resolve_devices(devices) if ray_address is None else None
     out_root = Path(output_dir if output_dir is not None else cfg.output_dir)
     samples = space_mod.sample(cfg.space, cfg.plan, cfg.n_samples, cfg.seed, cfg.simulation.rom_set)
-    n = len(samples)
-    sc = scenario_of(cfg)
     n_steps = int(round(cfg.simulation.duration_s / cfg.simulation.dt_s))
+    sc = scenario_of(cfg) if ray_address is None else None   # Ray: built in the workers
+    cluster = scaleout.RayExecutor(ray_address, cfg, n_steps) if ray_address is not None else None
+    try:
+        return _run_chunks(cfg, out_root, samples, sc, n_steps, devs, cluster, progress,
+                           stop_after_chunks)
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+def _run_chunks(cfg, out_root, samples, sc, n_steps, devs, cluster, progress, stop_after_chunks):
+    from fallsweep import scaleout
+
+    n = len(samples)
     run_dir = out_root / cfg.name
+    where = cluster.describe() if cluster is not None else {"devices": [str(d) for d in devs]}
     record = results_io.run_record(cfg, {
         "backend": jax.default_backend(), "device": str(jax.devices()[0]),
-        "n_steps": n_steps, "dt_s": cfg.simulation.dt_s})
+        "n_steps": n_steps, "dt_s": cfg.simulation.dt_s, **where})
     store = results_io.ChunkStore(run_dir, cfg.hash(), record)
-    mx = __import__("mujoco").mjx.put_model(sc.model.mj_model)
+    mx = __import__("mujoco").mjx.put_model(sc.model.mj_model) if sc is not None else None
     chunk = store.record.get("chunk_size_resolved")
     if chunk is None:
-        chunk = auto_chunk(n, sc, mx, n_steps) if cfg.chunk_size == "auto" else min(int(cfg.chunk_size), n)
+        if cfg.chunk_size != "auto":
+            chunk = min(int(cfg.chunk_size), n)
+        else:
+            chunk = cluster.auto_chunk(n) if cluster is not None else auto_chunk(n, sc, mx, n_steps)
         store.record["chunk_size_resolved"] = int(chunk)
         results_io.write_json_atomic(store.record, store.record_path)
     n_chunks = -(-n // chunk)
@@ -196,25 +221,23 @@ def run_sweep(config, overrides=(), *, output_dir=None, progress: bool = True,
         bar = tqdm(total=n, initial=min(len(done) * chunk, n), unit="fall", desc=cfg.name)
     written = 0
     t_start = time.perf_counter()
-    for i in range(n_chunks):
-        if i in done:
-            continue
-        rows = samples.iloc[i * chunk:(i + 1) * chunk]
-        pad = chunk - len(rows)
-        batch_rows = pd.concat([rows] + [rows.iloc[[-1]]] * pad, ignore_index=True) if pad else rows
-        inputs = sc.inputs(batch_rows)
-        res = rollouts(sc.static, mx, inputs, n_steps, sc.head, sc.torso)
-        res = {k: np.asarray(v)[: len(rows)] for k, v in res.items()}
-        store.write_chunk(i, results_frame(rows.reset_index(drop=True), res, sc))
-        written += 1
-        if bar is not None:
-            bar.update(len(rows))
-            el = time.perf_counter() - t_start
-            bar.set_postfix(steps_per_s=f"{written * chunk * n_steps / max(el, 1e-9):.3g}")
-        if stop_after_chunks is not None and written >= stop_after_chunks and i < n_chunks - 1:
+    todo = [i for i in range(n_chunks) if i not in done]
+    chunks = (cluster.iter_chunks(samples, chunk, todo) if cluster is not None else
+              scaleout.iter_local(sc, mx, samples, chunk, n_steps, todo, devs))
+    try:
+        for i, df, info in chunks:
+            store.write_chunk(i, df, info)
+            written += 1
             if bar is not None:
-                bar.close()
-            raise SweepInterrupted(f"stopped after {written} chunk(s) of {n_chunks}")
+                bar.update(len(df))
+                el = time.perf_counter() - t_start
+                bar.set_postfix(steps_per_s=f"{written * chunk * n_steps / max(el, 1e-9):.3g}")
+            if stop_after_chunks is not None and written >= stop_after_chunks and written < len(todo):
+                if bar is not None:
+                    bar.close()
+                raise SweepInterrupted(f"stopped after {written} chunk(s) of {n_chunks}")
+    finally:
+        chunks.close()
     if bar is not None:
         bar.close()
     return store.assemble({"n_chunks": n_chunks}, n_samples=n)

@@ -1,0 +1,399 @@
+"""Scale-out of a sweep: every device of one host (JAX), and clusters (Ray).
+
+A sweep is cut into chunks of ``chunk_size`` falls (fallsweep.sweep.run_sweep); a chunk is the
+unit of work of one device and one compiled program, ``rollouts`` at batch ``chunk_size``.
+This module only decides *where* the chunks run; it schedules nothing itself:
+
+* :func:`iter_local` - all (or the first N) devices of this host.  Each device gets a feeding
+  thread that takes the next chunk index from a shared queue, places the chunk's inputs on its
+  device (``jax.device_put`` with the device's ``SingleDeviceSharding``) and keeps two chunks in
+  flight there (JAX's asynchronous dispatch: chunk i+1 is dispatched before chunk i's results
+  are pulled to the host), so no device idles while the host builds inputs or tables.  The
+  driver writes each finished chunk; ``ChunkStore.assemble`` puts them in sample order.
+* :class:`RayExecutor` - a Ray cluster: every chunk is a Ray task (one GPU when the cluster has
+  GPUs) that builds the scenario in its worker (once per worker process), runs the chunk and
+  returns its table; Ray retries a task whose worker died (``max_retries``); the driver writes
+  the chunks as they complete (``ray.wait``), so an interrupted cluster run resumes like a
+  local one.
+
+Why one chunk per device and not one chunk split over the devices (``shard_map`` of the batch
+axis over a ``Mesh``): XLA compiles a chunk's vmapped program differently for another batch
+size and for a partitioned module, and the float32 results of a lane then differ in the last
+bits (measured 2026-12 on 4 host CPU devices, 0.3 s falls: qpos up to 5e-6, peak forces up to
+0.02 N, for per-device batch 2 under shard_map against plain ``rollouts`` at batch 2 and 8).
+Giving every device whole chunks of the one program keeps the table of any number of devices,
+and of any Ray cluster of the same platform, bit-identical to the single-device table, and a
+run resumes on another number of devices without mixing two programs' results.
+
+JAX must be configured before it is first imported (fallsweep._jaxenv): this module imports it
+first, so a Ray worker that unpickles a task of this module gets the same XLA flags and the same
+persistent compilation cache as the driver (its directory is passed in the task's runtime_env),
+and loads the compiled chunk program instead of compiling it again.
+"""
+
+from __future__ import annotations
+
+from fallsweep import _jaxenv  # noqa: F401  (before jax, in every process)
+
+import collections
+import contextlib
+import json
+import os
+import queue
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import jax
+import numpy as np
+import pandas as pd
+
+from fallsweep.config import ConfigError
+
+__all__ = ["resolve_devices", "dispatch_chunk", "fetch_chunk", "run_chunk", "iter_local",
+           "RayExecutor", "local_cluster", "RAY_MAX_RETRIES", "FAULT_ENV"]
+
+#: Ray retries of a chunk whose worker died (system failures; a Python error is not retried).
+RAY_MAX_RETRIES = 3
+#: Fault injection for the tests: ``"<flag file>:<chunk index>"`` in a worker's environment
+#: makes the first attempt of that chunk end its worker process (os._exit) after computing the
+#: chunk and before returning it; the flag file (created atomically) marks that it happened.
+FAULT_ENV = "FALLSWEEP_TEST_KILL_WORKER"
+
+_DEPTH = 2   # chunks in flight per device
+
+
+# --------------------------------------------------------------------------------------------
+# one chunk on one device
+# --------------------------------------------------------------------------------------------
+
+def resolve_devices(devices=None) -> list:
+    """The local devices a sweep runs on: ``None`` or ``"all"``: every device of JAX's default
+    backend (one on a one-device host, so the default is the single-device sweep); an integer
+    N (or its string): the first N; a sequence of jax Devices: those."""
+    avail = jax.local_devices()
+    allowed = f'allowed: "all" or 1-{len(avail)} (this host has {len(avail)} ' \
+              f'{jax.default_backend()} device{"s" if len(avail) > 1 else ""})'
+    if devices is None or devices == "all":
+        return list(avail)
+    if isinstance(devices, str):
+        if not devices.strip().isdigit():
+            raise ConfigError(f"devices: {devices!r} is not a device count; {allowed}")
+        devices = int(devices)
+    if isinstance(devices, (int, np.integer)) and not isinstance(devices, bool):
+        if not 1 <= devices <= len(avail):
+            raise ConfigError(f"devices: {devices} is out of range; {allowed}")
+        return list(avail[:int(devices)])
+    if isinstance(devices, Sequence) and devices and all(isinstance(d, jax.Device) for d in devices):
+        return list(devices)
+    raise ConfigError(f"devices: {devices!r} is not a device count; {allowed}")
+
+
+def _chunk_rows(samples: pd.DataFrame, i: int, chunk: int) -> pd.DataFrame:
+    return samples.iloc[i * chunk:(i + 1) * chunk].reset_index(drop=True)
+
+
+def dispatch_chunk(sc, mx, rows: pd.DataFrame, chunk: int, n_steps: int, device=None):
+    """Start one chunk (``rows`` padded to ``chunk`` with its last row): returns the results'
+    device arrays without waiting for them.  ``device``: place the inputs there (``mx`` must be
+    on it too); None: JAX's default device, as the single-device sweep always did."""
+    from fallsweep.physics.batch import rollouts
+
+    pad = chunk - len(rows)
+    batch_rows = pd.concat([rows] + [rows.iloc[[-1]]] * pad, ignore_index=True) if pad else rows
+    inputs = sc.inputs(batch_rows)
+    if device is not None:
+        inputs = jax.device_put(inputs, jax.sharding.SingleDeviceSharding(device))
+    return rollouts(sc.static, mx, inputs, n_steps, sc.head, sc.torso)
+
+
+def fetch_chunk(sc, rows: pd.DataFrame, res) -> pd.DataFrame:
+    """Wait for a dispatched chunk and turn its reductions into the chunk's table."""
+    from fallsweep.sweep import results_frame
+
+    res = {k: np.asarray(v)[: len(rows)] for k, v in res.items()}
+    return results_frame(rows, res, sc)
+
+
+def run_chunk(sc, mx, rows: pd.DataFrame, chunk: int, n_steps: int, device=None) -> pd.DataFrame:
+    """One chunk, start to table."""
+    return fetch_chunk(sc, rows, dispatch_chunk(sc, mx, rows, chunk, n_steps, device))
+
+
+# --------------------------------------------------------------------------------------------
+# every local device
+# --------------------------------------------------------------------------------------------
+
+_DONE = object()
+
+
+def iter_local(sc, mx, samples: pd.DataFrame, chunk: int, n_steps: int, todo: Sequence[int],
+               devices=None) -> Iterator[tuple[int, pd.DataFrame, dict]]:
+    """Run the chunks ``todo`` on the local ``devices`` (see :func:`resolve_devices`) and yield
+    ``(chunk index, table, info)`` as each finishes (info: the device that ran it).
+
+    One feeding thread per device pulls chunk indices from a shared queue (a device that is
+    done early takes the next chunk) and keeps ``_DEPTH`` chunks in flight on its device.
+    Closing the generator early (an interrupted or failed run) stops the threads from taking
+    new chunks; the chunks already on a device finish there and are dropped."""
+    devs = resolve_devices(devices)
+    default = len(devs) == 1 and devs[0] == jax.devices()[0]
+    work: queue.SimpleQueue = queue.SimpleQueue()
+    for i in todo:
+        work.put(int(i))
+    out: queue.Queue = queue.Queue()
+    stop = threading.Event()
+
+    def feed(dev):
+        try:
+            # the single default device keeps the exact call of the one-device sweep
+            mx_d = mx if default else jax.device_put(mx, jax.sharding.SingleDeviceSharding(dev))
+            place = None if default else dev
+            pending: collections.deque = collections.deque()
+            while not stop.is_set():
+                try:
+                    i = work.get_nowait()
+                except queue.Empty:
+                    i = None
+                if i is not None:
+                    rows = _chunk_rows(samples, i, chunk)
+                    pending.append((i, rows, dispatch_chunk(sc, mx_d, rows, chunk, n_steps, place)))
+                    if len(pending) < _DEPTH:
+                        continue
+                if not pending:
+                    break
+                j, rows, res = pending.popleft()
+                out.put((j, fetch_chunk(sc, rows, res), {"device": str(dev)}))
+        except BaseException as exc:  # noqa: BLE001 - handed to the driver thread
+            out.put(exc)
+        finally:
+            out.put(_DONE)
+
+    threads = [threading.Thread(target=feed, args=(d,), name=f"fallsweep-{d}", daemon=True)
+               for d in devs]
+    for t in threads:
+        t.start()
+    running = len(threads)
+    try:
+        while running:
+            item = out.get()
+            if item is _DONE:
+                running -= 1
+            elif isinstance(item, BaseException):
+                raise item
+            else:
+                yield item
+    finally:
+        stop.set()
+
+
+# --------------------------------------------------------------------------------------------
+# Ray clusters
+# --------------------------------------------------------------------------------------------
+
+_WORKER: dict = {}
+
+
+def _worker_context(cfg_json: str, n_steps: int):
+    """(Scenario, mjx.Model) of a config, built once per worker process (the last config)."""
+    key = (cfg_json, n_steps)
+    if key not in _WORKER:
+        from mujoco import mjx
+
+        from fallsweep.config import load_config
+        from fallsweep.sweep import scenario_of
+
+        sc = scenario_of(load_config(json.loads(cfg_json)))
+        _WORKER.clear()
+        _WORKER[key] = (sc, mjx.put_model(sc.model.mj_model))
+    return _WORKER[key]
+
+
+def _maybe_fault(i: int) -> None:
+    spec = os.environ.get(FAULT_ENV)
+    if not spec:
+        return
+    flag, _, which = spec.rpartition(":")
+    if int(which) != i:
+        return
+    try:
+        fd = os.open(flag, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return   # the retry: run normally
+    os.write(fd, f"{os.getpid()}\n".encode())
+    os.close(fd)
+    os._exit(1)
+
+
+def _ray_chunk(cfg_json: str, i: int, rows: pd.DataFrame, chunk: int, n_steps: int):
+    """Ray task: chunk ``i`` (its sample rows) -> (i, table, info)."""
+    import socket
+
+    t0 = time.perf_counter()
+    sc, mx = _worker_context(cfg_json, n_steps)
+    t1 = time.perf_counter()
+    df = run_chunk(sc, mx, rows, chunk, n_steps)
+    _maybe_fault(i)
+    return i, df, {"device": str(jax.devices()[0]), "host": socket.gethostname(),
+                   "pid": os.getpid(), "setup_s": round(t1 - t0, 3),
+                   "run_s": round(time.perf_counter() - t1, 3)}
+
+
+def _ray_auto_chunk(cfg_json: str, n: int, n_steps: int) -> int:
+    """Ray task: ``chunk_size = "auto"`` resolved on a worker (its device, its memory)."""
+    from fallsweep.sweep import auto_chunk
+
+    sc, mx = _worker_context(cfg_json, n_steps)
+    return int(auto_chunk(n, sc, mx, n_steps))
+
+
+class RayExecutor:
+    """Chunks of one sweep as Ray tasks on the cluster at ``address`` (``"auto"``, ``host:port``
+    of a running cluster, ``ray://host:10001`` for Ray Client, or ``"local"`` to start one in
+    this process).  Connects on construction unless Ray is already initialised (then uses that
+    connection and leaves it open); :meth:`close` disconnects what it connected.
+
+    Workers need the same fallsweep and JAX install as the driver.  Tasks ask for one GPU each
+    when the cluster reports GPUs, else ``num_cpus`` CPUs; the workers' persistent compilation
+    cache is the driver's directory (``JAX_COMPILATION_CACHE_DIR``) unless
+    ``FALLSWEEP_RAY_CACHE_DIR`` names another one (e.g. on a shared file system)."""
+
+    def __init__(self, address: str, cfg, n_steps: int, *, num_cpus: float = 1,
+                 max_retries: int = RAY_MAX_RETRIES):
+        try:
+            import ray
+        except ImportError:
+            raise ConfigError("--ray: Ray is not installed; pip install 'fallsweep[ray]'") from None
+        self.ray = ray
+        self.address = address
+        self.cfg_json = json.dumps(cfg.to_dict(), sort_keys=True)
+        self.n_steps = int(n_steps)
+        self._owns = not ray.is_initialized()
+        if self._owns:
+            ray.init(address=None if address == "local" else address,
+                     logging_level="WARNING", log_to_driver=False, configure_logging=True)
+        res = ray.cluster_resources()
+        self.n_gpus = int(res.get("GPU", 0))
+        self.n_cpus = int(res.get("CPU", 0))
+        cache = os.environ.get("FALLSWEEP_RAY_CACHE_DIR") or os.environ["JAX_COMPILATION_CACHE_DIR"]
+        cache = str(Path(cache).expanduser().resolve())
+        env = {"FALLSWEEP_CACHE_DIR": cache, "JAX_COMPILATION_CACHE_DIR": cache}
+        if os.environ.get(FAULT_ENV):
+            env[FAULT_ENV] = os.environ[FAULT_ENV]
+        resources = {"num_gpus": 1, "num_cpus": 0} if self.n_gpus else {"num_cpus": num_cpus}
+        opts = dict(runtime_env={"env_vars": env}, **resources)
+        self.slots = self.n_gpus or max(1, int(self.n_cpus // max(num_cpus, 1e-9)))
+        # max_calls=0: a worker keeps its scenario and compiled program between tasks (Ray's
+        # default for GPU tasks is a new process per task)
+        self._chunk = ray.remote(max_calls=0)(_ray_chunk).options(
+            max_retries=max_retries, retry_exceptions=False, **opts)
+        self._auto = ray.remote(max_calls=0)(_ray_auto_chunk).options(max_retries=max_retries, **opts)
+
+    def describe(self) -> dict:
+        return {"executor": "ray", "ray_address": self.address, "ray_gpus": self.n_gpus,
+                "ray_cpus": self.n_cpus}
+
+    def auto_chunk(self, n: int) -> int:
+        return int(self.ray.get(self._auto.remote(self.cfg_json, n, self.n_steps)))
+
+    def iter_chunks(self, samples: pd.DataFrame, chunk: int, todo: Sequence[int]
+                    ) -> Iterator[tuple[int, pd.DataFrame, dict]]:
+        """Submit the chunks ``todo`` (at most twice the cluster's task slots at a time) and
+        yield ``(chunk index, table, info)`` in completion order."""
+        ray = self.ray
+        todo = list(todo)[::-1]
+        limit = max(2, 2 * self.slots)
+        pending: list = []
+        try:
+            while todo or pending:
+                while todo and len(pending) < limit:
+                    i = todo.pop()
+                    pending.append(self._chunk.remote(self.cfg_json, i, _chunk_rows(samples, i, chunk),
+                                                      chunk, self.n_steps))
+                ready, pending = ray.wait(pending, num_returns=1)
+                yield ray.get(ready[0])
+        finally:
+            for ref in pending:
+                try:
+                    ray.cancel(ref)
+                except Exception:  # pragma: no cover - already finished or gone
+                    pass
+
+    def close(self) -> None:
+        if self._owns and self.ray.is_initialized():
+            self.ray.shutdown()
+            self._owns = False
+
+
+def _descendants(pid: int) -> list[int]:
+    """Process ids below ``pid`` (Linux /proc)."""
+    children: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(d.name))
+    out, todo = [], [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.append(c)
+            todo.append(c)
+    return out
+
+
+@contextlib.contextmanager
+def local_cluster(num_cpus: int = 2, timeout_s: float = 120.0):
+    """A one-node Ray cluster on 127.0.0.1 for tests and benchmarks: ``ray start --head
+    --block`` in its own session, its temporary folder under /tmp; yields its address.  On exit
+    the processes it started (and their descendants) are stopped by process id, nothing else
+    (``ray stop`` would stop every Ray cluster of the machine).  Linux only."""
+    import shutil
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import tempfile
+    import time
+
+    ray_bin = shutil.which("ray", path=str(Path(sys.executable).parent)) or "ray"
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    temp = Path(tempfile.mkdtemp(prefix="fsray-", dir="/tmp"))
+    log_path = temp / "ray-start.log"
+    address = f"127.0.0.1:{port}"
+    with open(log_path, "w") as log:
+        head = subprocess.Popen(
+            [ray_bin, "start", "--head", "--block", "--node-ip-address=127.0.0.1", f"--port={port}",
+             f"--num-cpus={num_cpus}", "--num-gpus=0", "--disable-usage-stats",
+             "--include-dashboard=false", f"--temp-dir={temp}"],
+            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        try:
+            deadline = time.monotonic() + timeout_s
+            while True:
+                st = subprocess.run([ray_bin, "status", f"--address={address}"],
+                                    capture_output=True, text=True, timeout=timeout_s)
+                if st.returncode == 0 and "CPU" in st.stdout:
+                    break
+                if head.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError(f"ray start on {address} failed: "
+                                       + log_path.read_text()[-2000:].replace("\n", " | "))
+                time.sleep(1.0)
+            yield address
+        finally:
+            procs = _descendants(head.pid)
+            head.send_signal(signal.SIGTERM)
+            try:
+                head.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                head.kill()
+                head.wait()
+            for pid in procs + _descendants(head.pid):
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+            shutil.rmtree(temp, ignore_errors=True)

@@ -1,0 +1,157 @@
+"""Scale-out (fallsweep.scaleout, issue #8): every local device, and a Ray cluster.
+
+All sweeps here are one tiny configuration (8 falls of 0.3 s in chunks of 2) so that they share
+one compiled chunk program per device; the persistent compilation cache (.cache/jax) carries
+it between the test process, the 4-device subprocess and the Ray workers.
+
+What "identical" means: a chunk is the unit of work of one device; every device, local or Ray
+worker, runs whole chunks of the same compiled program ``rollouts`` at batch ``chunk_size``.
+The reference is the single-device sweep of the same config (same chunk size), and the tables
+are compared with ``pandas.testing.assert_frame_equal`` without tolerance (the table has no
+wall-clock column).  Splitting one chunk over the devices (shard_map) would not be exact: XLA
+compiles the per-device batch as another program and lanes then differ in the last float32
+bits (fallsweep/scaleout.py says by how much)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from fallsweep.cli import main
+from fallsweep.results import read_table
+from fallsweep.scaleout import FAULT_ENV, local_cluster, resolve_devices
+from fallsweep.sweep import SweepInterrupted, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CONFIG = """\
+name = "scale"
+plan = "sobol"
+n_samples = 8
+seed = 3
+chunk_size = 2
+
+[simulation]
+duration_s = 0.3
+
+[space]
+push_force_N = { range = [150.0, 450.0] }
+push_azimuth_deg = { range = [-20.0, 20.0] }
+push_segment = "upper_torso"
+push_t0_s = 0.0
+push_duration_s = 0.2
+"""
+
+
+@pytest.fixture(scope="module")
+def config_path(tmp_path_factory):
+    p = tmp_path_factory.mktemp("cfg") / "scale.toml"
+    p.write_text(CONFIG)
+    return p
+
+
+@pytest.fixture(scope="module")
+def local_table(config_path, tmp_path_factory):
+    """The single-device sweep in this (one-device) process: the reference table."""
+    return run_sweep(config_path, output_dir=tmp_path_factory.mktemp("local"), progress=False)
+
+
+def _chunk_devices(run_dir: Path) -> set[str]:
+    return {read_table(p)[1]["device"] for p in (run_dir / "chunks").glob("chunk-*.parquet")}
+
+
+# --------------------------------------------------------------------------------------------
+# every device of one host
+# --------------------------------------------------------------------------------------------
+
+SHARDED = """
+import sys
+import jax
+from fallsweep.sweep import SweepInterrupted, run_sweep
+assert jax.device_count() == 4, jax.devices()
+cfg, out = sys.argv[1], sys.argv[2]
+run_sweep(cfg, output_dir=out + "/one", progress=False, devices=1)
+run_sweep(cfg, output_dir=out + "/all", progress=False)            # default: all 4 devices
+try:                                                               # interrupted on 4 devices,
+    run_sweep(cfg, output_dir=out + "/mixed", progress=False, devices=4, stop_after_chunks=1)
+except SweepInterrupted:
+    pass
+run_sweep(cfg, output_dir=out + "/mixed", progress=False, devices=2)  # resumed on 2
+"""
+
+
+def test_all_local_devices_give_the_single_device_table(config_path, local_table, tmp_path):
+    """4 host CPU devices (XLA_FLAGS=--xla_force_host_platform_device_count=4, set before JAX
+    starts, hence the subprocess): the sweep on all of them, the single-device sweep there
+    (devices=1), a run interrupted on 4 devices and resumed on 2, and the single-device sweep
+    of this process: four bit-identical tables."""
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
+    proc = subprocess.run([sys.executable, "-c", SHARDED, str(config_path), str(tmp_path)],
+                          env=env, cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    tables = {k: read_table(tmp_path / k / "scale" / "results.parquet")
+              for k in ("one", "all", "mixed")}
+    one, rec_one = tables["one"]
+    every, rec_all = tables["all"]
+    assert rec_one["devices"] == ["cpu:0"] and len(rec_all["devices"]) == 4
+    assert len(_chunk_devices(tmp_path / "all" / "scale")) == 4      # every device ran a chunk
+    assert len(every) == 8 and every["sample_id"].tolist() == list(range(8))
+    pd.testing.assert_frame_equal(every, one)
+    pd.testing.assert_frame_equal(tables["mixed"][0], one)
+    pd.testing.assert_frame_equal(every, local_table)
+
+
+def test_device_count_errors_are_one_line(config_path, tmp_path, capsys):
+    assert len(resolve_devices("all")) == len(resolve_devices(None)) >= 1
+    with pytest.raises(ValueError, match=r'^devices: 0 is out of range; allowed: "all" or 1-'):
+        resolve_devices(0)
+    with pytest.raises(ValueError, match=r"^devices: 'two' is not a device count"):
+        resolve_devices("two")
+    assert main(["run", str(config_path), "--devices", "99", "--output-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "devices: 99" in err[0] and "allowed" in err[0]
+    assert not any(tmp_path.iterdir())
+
+
+# --------------------------------------------------------------------------------------------
+# a Ray cluster on 127.0.0.1
+# --------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    """A head node with 2 CPUs on 127.0.0.1, stopped by process id (scaleout.local_cluster)."""
+    pytest.importorskip("ray")
+    with local_cluster(num_cpus=2) as address:
+        yield address
+
+
+def test_ray_cluster_survives_a_dead_worker_and_resumes(config_path, local_table, ray_cluster,
+                                                        tmp_path, monkeypatch, capsys):
+    """Through the API: a Ray run interrupted after 2 of 4 chunks.  Through the CLI
+    (``fallsweep run CONFIG --ray ADDRESS``): the run resumed, while the worker that runs chunk
+    3 dies on its first attempt (FALLSWEEP_TEST_KILL_WORKER: os._exit of the worker process
+    after the chunk is computed, before it is returned); Ray retries the task on a new worker.
+    The table is complete and identical to the local single-device table."""
+    with pytest.raises(SweepInterrupted):
+        run_sweep(config_path, output_dir=tmp_path, progress=False, ray_address=ray_cluster,
+                  stop_after_chunks=2)
+    run_dir = tmp_path / "scale"
+    assert len(list((run_dir / "chunks").glob("chunk-*.parquet"))) == 2
+    assert not (run_dir / "results.parquet").exists()
+    flag = tmp_path / "killed"
+    monkeypatch.setenv(FAULT_ENV, f"{flag}:3")
+    assert main(["run", str(config_path), "--ray", ray_cluster, "--output-dir", str(tmp_path),
+                 "--quiet"]) == 0
+    assert "8 falls" in capsys.readouterr().out
+    killed_pid = int(flag.read_text())                           # the fault did happen ...
+    table, rec = read_table(run_dir / "results.parquet")
+    chunk3 = read_table(run_dir / "chunks" / "chunk-00003.parquet")[1]
+    assert chunk3["pid"] != killed_pid                           # ... and another worker redid it
+    assert rec["executor"] == "ray" and rec["ray_cpus"] == 2 and rec["chunks"] == 4
+    assert json.loads(json.dumps(rec["config"])) == rec["config"]
+    pd.testing.assert_frame_equal(table, local_table)
