@@ -86,16 +86,18 @@ def distributions(df: pd.DataFrame, bins: int = 30):
 
 
 def _mode_column(df: pd.DataFrame) -> str:
-    for c in ("param.mode", "final.label"):
-        if c in df.columns:
+    """The first of fall mode, posture label, first-impact segment that tells falls apart."""
+    for c in ("param.mode", "final.label", "impact.first_segment"):
+        if c in df.columns and df[c].nunique() > 1:
             return c
-    return "status"
+    return "final.label" if "final.label" in df.columns else "status"
 
 
 def ground_plan(df: pd.DataFrame, color_by: str | None = None, edge_x_m: float | None = None,
                 segment: str = "lower_torso"):
     """Top view of the final positions (pelvis CoM by default, the head as a small mark),
-    coloured by ``color_by`` (default: fall mode, else final posture label)."""
+    coloured by ``color_by`` (default: fall mode, else final posture label, else the segment
+    that hit first, whichever first varies)."""
     ok = _usable(df)
     col = color_by or _mode_column(ok)
     fig, ax = plt.subplots(figsize=(6.5, 5.2))

@@ -57,7 +57,8 @@ def test_replayed_row_equals_the_table_row_bit_for_bit(ledge, replayed):
     # the kept trajectory ends in the table's final state (exactly: the same program's state)
     q = rp.traj["qpos"][-1]
     assert q[0] == np.float32(df.iloc[5]["final.root.x_m"])
-    assert np.float32(np.degrees(q[7])) == np.float32(df.iloc[5][f"final.joint.{rp.scenario.model.dof_names[0]}_deg"])
+    dof = rp.scenario.model.dof_names[0]
+    assert np.degrees(np.float64(q[7])) == df.iloc[5][f"final.joint.{dof}_deg"]
     assert rp.traj["time_s"][-1] == pytest.approx(LEDGE["simulation"]["duration_s"], abs=1e-3)
     # every sample of the trajectory is a real state (the body falls, the head moves)
     assert np.ptp(rp.traj["xipos"][:, 0, 2]) > 0.3
