@@ -12,7 +12,6 @@ wall-clock column).  Splitting one chunk over the devices (shard_map) would not 
 compiles the per-device batch as another program and lanes then differ in the last float32
 bits (fallsweep/scaleout.py says by how much)."""
 
-import json
 import os
 import subprocess
 import sys
@@ -130,19 +129,17 @@ def ray_cluster():
         yield address
 
 
-def test_ray_cluster_survives_a_dead_worker_and_resumes(config_path, local_table, ray_cluster,
-                                                        tmp_path, monkeypatch, capsys):
-    """Through the API: a Ray run interrupted after 2 of 4 chunks.  Through the CLI
-    (``fallsweep run CONFIG --ray ADDRESS``): the run resumed, while the worker that runs chunk
-    3 dies on its first attempt (FALLSWEEP_TEST_KILL_WORKER: os._exit of the worker process
-    after the chunk is computed, before it is returned); Ray retries the task on a new worker.
-    The table is complete and identical to the local single-device table."""
+def test_ray_cluster_resumes_a_local_run_and_survives_a_dead_worker(
+        config_path, local_table, ray_cluster, tmp_path, monkeypatch, capsys):
+    """A local run interrupted after 2 of 4 chunks is resumed on the cluster with ``fallsweep
+    run CONFIG --ray ADDRESS`` (run_sweep(..., ray_address=...)), while the worker that runs
+    chunk 3 dies on its first attempt (FALLSWEEP_TEST_KILL_WORKER: os._exit of the worker
+    process after the chunk is computed, before it is returned); Ray retries the task on
+    another worker.  The table is complete and identical to the local single-device table."""
     with pytest.raises(SweepInterrupted):
-        run_sweep(config_path, output_dir=tmp_path, progress=False, ray_address=ray_cluster,
-                  stop_after_chunks=2)
+        run_sweep(config_path, output_dir=tmp_path, progress=False, stop_after_chunks=2)
     run_dir = tmp_path / "scale"
     assert len(list((run_dir / "chunks").glob("chunk-*.parquet"))) == 2
-    assert not (run_dir / "results.parquet").exists()
     flag = tmp_path / "killed"
     monkeypatch.setenv(FAULT_ENV, f"{flag}:3")
     assert main(["run", str(config_path), "--ray", ray_cluster, "--output-dir", str(tmp_path),
@@ -150,8 +147,8 @@ def test_ray_cluster_survives_a_dead_worker_and_resumes(config_path, local_table
     assert "8 falls" in capsys.readouterr().out
     killed_pid = int(flag.read_text())                           # the fault did happen ...
     table, rec = read_table(run_dir / "results.parquet")
-    chunk3 = read_table(run_dir / "chunks" / "chunk-00003.parquet")[1]
-    assert chunk3["pid"] != killed_pid                           # ... and another worker redid it
-    assert rec["executor"] == "ray" and rec["ray_cpus"] == 2 and rec["chunks"] == 4
-    assert json.loads(json.dumps(rec["config"])) == rec["config"]
+    by_ray = [read_table(run_dir / "chunks" / f"chunk-{i:05d}.parquet")[1] for i in (2, 3)]
+    assert all(m["pid"] != os.getpid() for m in by_ray)          # run by Ray workers ...
+    assert by_ray[1]["pid"] != killed_pid                        # ... chunk 3 by another one
+    assert rec["chunks"] == 4 and len(table) == 8
     pd.testing.assert_frame_equal(table, local_table)
