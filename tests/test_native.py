@@ -2,13 +2,19 @@
 
 * against reference_c.CStepper (MuJoCo C + the JAX laws, both float64): the laws are ported
   exactly -> max |qpos| difference over 0.2 s below QPOS_TOL_C;
-* against the float32 MJX rollout over 1.5 s: head peak force, final posture and status (the
-  tolerances of test_native_matches_mjx_float32);
+* against the float32 MJX rollout over 1.5 s: head peak force within 5 %, final segment
+  positions within 0.03 m, the same status (test_native_matches_mjx_float32);
 * lanes of different statures in one batch, block size, and the missing-compiler error.
 """
 
+import os
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
 import jax
-import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pandas as pd
 import pytest
@@ -18,7 +24,6 @@ from fallsweep import Environment, Subject
 from fallsweep import native as native_lib
 from fallsweep.physics import dynamics, native, rollout
 from fallsweep.physics.batch import FallInputs
-from fallsweep.physics.reference_c import CStepper
 from fallsweep.scenario import Scenario
 
 #: native vs CStepper, float64 both, same laws: max |qpos| difference over 0.2 s (m, rad)
@@ -39,41 +44,71 @@ def _stack(*inps):
     return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *inps)
 
 
-def _lane64(inputs, i):
-    """Lane i's params and controls as float64 JAX arrays (the values the C code gets)."""
-    one = jax.tree_util.tree_map(lambda a: np.asarray(a)[i], inputs)
-    f = lambda a: jnp.asarray(a, jnp.float64 if np.issubdtype(a.dtype, np.floating) else a.dtype)
-    return jax.tree_util.tree_map(f, one.params), jax.tree_util.tree_map(f, one.ctrl)
+_ORACLE = r"""
+import pickle, sys, types
+import mujoco, numpy as np
+import jax
+from fallsweep.physics.reference_c import CStepper
+job = pickle.load(open(sys.argv[1], "rb"))
+assert jax.config.jax_enable_x64
+out = []
+for lane in job["lanes"]:
+    m = mujoco.MjModel.from_binary_path(lane["mjb"])
+    to64 = lambda a: jax.numpy.asarray(a)
+    st = CStepper(types.SimpleNamespace(mj_model=m), jax.tree_util.tree_map(to64, lane["params"]),
+                  jax.tree_util.tree_map(to64, lane["ctrl"]), job["static"])
+    st.reset(lane["qpos"], lane["qvel"])
+    q = [st.d.qpos.copy()]
+    for _ in range(job["n_steps"]):
+        st.step()
+        q.append(st.d.qpos.copy())
+    out.append(np.array(q))
+pickle.dump(out, open(sys.argv[2], "wb"))
+"""
 
 
-def _compare_with_cstepper(model_for_static, static, inputs, n_steps, head):
+def _cstepper_float64(nb, inputs, static, n_steps, tmp_path):
+    """qpos trajectories (B x (T + 1, nq)) of reference_c.CStepper in float64, each lane on its
+    own model (the native batch's MjModel copy with the lane's BodyFields).  Run in a
+    subprocess with JAX_ENABLE_X64=1: jax.enable_x64 as a context manager leaks int64 into
+    later float32 traces in this JAX version (0.10)."""
+    lanes = []
+    for i in range(nb.n):
+        one = jax.tree_util.tree_map(lambda a: np.asarray(a)[i], inputs)
+        f64 = lambda a: a.astype(np.float64) if np.issubdtype(a.dtype, np.floating) else a
+        path = tmp_path / f"lane{i}.mjb"
+        mujoco.mj_saveModel(nb.models[i], str(path), None)
+        lanes.append(dict(mjb=str(path), params=jax.tree_util.tree_map(f64, one.params),
+                          ctrl=jax.tree_util.tree_map(f64, one.ctrl), qpos=nb.qpos[i],
+                          qvel=nb.qvel[i]))
+    job, res = tmp_path / "job.pkl", tmp_path / "out.pkl"
+    with open(job, "wb") as f:
+        pickle.dump(dict(lanes=lanes, static=static, n_steps=n_steps), f)
+    env = dict(os.environ, JAX_ENABLE_X64="1", JAX_PLATFORMS="cpu")
+    subprocess.run([sys.executable, "-c", _ORACLE, str(job), str(res)], check=True, env=env,
+                   cwd=Path(__file__).resolve().parents[1])
+    with open(res, "rb") as f:
+        return pickle.load(f)
+
+
+def _compare_with_cstepper(model_for_static, static, inputs, n_steps, head, tmp_path):
     """Max |qpos| difference per lane between the native batch and CStepper (float64), each
     CStepper on the lane's own model fields; also the largest contact forces seen."""
     nb = native.NativeBatch(static, model_for_static, inputs, head)
+    q_ref = _cstepper_float64(nb, inputs, static, n_steps, tmp_path)
     q_native = [nb.qpos]
     recs = []
     for _ in range(n_steps):
         recs.append(nb.split(nb.step(1)))
         q_native.append(nb.qpos)
     q_native = np.array(q_native)                        # (T + 1, B, nq)
-    errs = []
-    with jax.enable_x64(True):
-        for i in range(nb.n):
-            params, ctrl = _lane64(inputs, i)
-            st = CStepper(model_for_static, params, ctrl, static)
-            st.m = nb.models[i]                          # the lane's BodyFields
-            st.reset(q_native[0, i], np.asarray(inputs.qvel[i], float))
-            q = [st.d.qpos.copy()]
-            for _ in range(n_steps):
-                st.step()
-                q.append(st.d.qpos.copy())
-            errs.append(np.abs(np.array(q) - q_native[:, i]).max())
+    errs = np.array([np.abs(q_ref[i] - q_native[:, i]).max() for i in range(nb.n)])
     env = np.max([r["env_force"][:, 0] for r in recs], axis=0)       # (B, G)
     self_f = np.max([r["self_force"][:, 0] for r in recs], axis=0)
-    return np.array(errs), env, self_f
+    return errs, env, self_f
 
 
-def test_native_matches_cstepper_float64(floor_model, platform_model):
+def test_native_matches_cstepper_float64(floor_model, platform_model, tmp_path):
     """Contacts of every kind (platform, floor, wall, railing, self-contact), a push and a
     set-up drive: native and CStepper agree to QPOS_TOL_C over 0.2 s."""
     n = int(round(0.2 / floor_model.dt))
@@ -119,8 +154,7 @@ def test_native_matches_cstepper_float64(floor_model, platform_model):
         lanes.append(_inputs(floor_model, floor_model.standing_qpos(), vc, params=pc))
     inputs = _stack(a, b, *lanes)
     errs, env, self_f = _compare_with_cstepper(platform_model, static, inputs, n,
-                                               platform_model.segment_index("head"))
-    print("ERRS", errs, env.max(axis=1), self_f.max(axis=1))
+                                               platform_model.segment_index("head"), tmp_path)
     # the contacts the test means to cover did act
     assert env[0].max() > 300.0                 # feet on the platform
     assert env[1].max() > 1000.0                # the back on the floor
@@ -131,11 +165,13 @@ def test_native_matches_cstepper_float64(floor_model, platform_model):
 
 
 def test_native_matches_mjx_float32(floor_model):
-    """Float32 MJX vs float64 native over TEST_DURATION_S = 1.5 s (one MJX compile, shared with
-    test_engines): the trajectories separate chaotically after the impacts, so the check is on
-    what a sweep reports.  Tolerances: head peak force within 25 % relative, final segment CoM
-    positions within 0.15 m, the same status; before the first impact (0.1 s) max |qpos|
-    difference below 1e-3 (m, rad)."""
+    """Float32 MJX vs float64 native, three standing falls (forward, backward, sideways) with a
+    head impact, over TEST_DURATION_S = 1.5 s (one MJX compile, shared with test_engines).
+    Tolerances: head peak force within 5 % relative, final segment CoM positions within 0.03 m,
+    the same status, and over the first 0.1 s max |qpos| difference below 1e-4 (m, rad).
+    Measured (2026-12, CPU): 0.3 %, 0.6 mm and 4e-5; float32 and float64 trajectories separate
+    chaotically after impacts in general, so the margins are wide and the check is on what a
+    sweep reports."""
     model = floor_model
     static = dynamics.static_of(model)
     head, torso = model.segment_index("head"), model.segment_index("upper_torso")
@@ -162,17 +198,17 @@ def test_native_matches_mjx_float32(floor_model):
         res_j, traj = rollout.simulate(model, q0, v, params, dynamics.no_controls(),
                                        TEST_DURATION_S, every=TEST_EVERY, settle=True)
         qj = np.asarray(traj.qpos, float)[:early]
-        assert np.abs(qj - np.array(q_early)[:, i]).max() < 1e-3
+        assert np.abs(qj - np.array(q_early)[:, i]).max() < 1e-4
         pj, pn = float(res_j["peak_force"][head]), float(res_n["peak_force"][i, head])
         assert pj > 1000.0 and pn > 1000.0, (pj, pn)          # the head did hit the floor
-        assert abs(pn - pj) <= 0.25 * pj, (i, pn, pj)
+        assert abs(pn - pj) <= 0.05 * pj, (i, pn, pj)
         dpos = np.abs(np.asarray(res_j["xipos"]) - res_n["xipos"][i]).max()
-        assert dpos < 0.15, (i, dpos)
+        assert dpos < 0.03, (i, dpos)
         assert int(res_j["status"]) == int(res_n["status"][i])
         assert res_n["qpos"].shape[1:] == np.shape(res_j["qpos"])
 
 
-def test_lanes_with_different_statures():
+def test_lanes_with_different_statures(tmp_path):
     """Falls of 1.55 m / 50 kg and 1.95 m / 100 kg subjects in one batch: each lane steps its
     own BodyFields (CStepper on those fields agrees to QPOS_TOL_C over 0.05 s), a lane gives
     the same results alone as in the batch, and the results follow the statures."""
@@ -182,7 +218,7 @@ def test_lanes_with_different_statures():
                          dict(stature_m=1.95, mass_kg=100.0, push_force_N=300.0, push_t0_s=0.0,
                               push_duration_s=0.1, pitch_deg=3.0)])
     inputs = sc.inputs(rows)
-    errs, _, _ = _compare_with_cstepper(sc.model, sc.static, inputs, 100, sc.head)
+    errs, _, _ = _compare_with_cstepper(sc.model, sc.static, inputs, 100, sc.head, tmp_path)
     assert errs.max() < QPOS_TOL_C, errs
     n = 600
     both = native.rollouts_native(sc.static, sc.model, inputs, n, sc.head, sc.torso)

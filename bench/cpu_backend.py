@@ -1,0 +1,213 @@
+"""CPU backends, same process, same machine, same falls: simulated steps/s of
+
+* ``native``: fallsweep.physics.native.rollouts_native (MuJoCo C + the seed's laws compiled,
+  float64, lanes across all cores; reductions folded per block by the jitted JAX reductions),
+  also on one thread;
+* ``mjx``: fallsweep.physics.batch.rollouts on the CPU (float32, one compiled batch);
+* ``C-rollout``: ``mujoco.rollout`` on all cores with the exported MJCF (native ellipsoid
+  contacts, joint limits and linear springs instead of the seed's laws; the baseline of issue #7,
+  built by bench/sweep_throughput.bench_c_native);
+
+and the agreement of native and MJX on the same falls (head peak force, final segment positions,
+status; the tolerances of tests/test_native.py::test_native_matches_mjx_float32).
+
+    python bench/cpu_backend.py                      # batch 64, 1.5 s falls
+    python bench/cpu_backend.py --batch 64 --duration 1.0 --no-write
+
+Appends a section to bench/RESULTS.md (date, machine, command, table, ratios, agreement).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import jax  # noqa: E402
+from mujoco import mjx  # noqa: E402
+
+from fallsweep import Environment, Subject  # noqa: E402
+from fallsweep.physics.batch import rollouts  # noqa: E402
+from fallsweep.physics.native import rollouts_native  # noqa: E402
+from fallsweep.scenario import Scenario  # noqa: E402
+from sweep_throughput import bench_c_native, machine  # noqa: E402
+
+#: per-fall agreement tolerances (tests/test_native.py::test_native_matches_mjx_float32)
+HEAD_PEAK_RTOL = 0.05
+FINAL_POS_TOL_M = 0.03
+#: per-fall agreement with MJX in float64 (same arithmetic up to rounding)
+F64_HEAD_RTOL = 1e-4
+F64_POS_TOL_M = 1e-4
+
+
+def reference_falls(n: int, seed: int = 0) -> pd.DataFrame:
+    """Standing falls that all reach the floor within ~1 s: a rigid tip (1.5-2.5 rad/s about a
+    random horizontal axis) plus a push of 50-500 N in a random direction."""
+    rng = np.random.default_rng(seed)
+    az = rng.uniform(-np.pi, np.pi, n)
+    w = rng.uniform(1.5, 2.5, n)
+    return pd.DataFrame(dict(
+        sample_id=np.arange(n), wx_radps=-w * np.sin(az), wy_radps=w * np.cos(az),
+        push_force_N=rng.uniform(50, 500, n), push_azimuth_deg=np.rad2deg(az),
+        push_t0_s=0.05, push_duration_s=0.2, push_segment="upper_torso"))
+
+
+def bench_mjx(sc, mx, inputs, n_steps, repeats):
+    run = lambda: jax.block_until_ready(rollouts(sc.static, mx, inputs, n_steps, sc.head, sc.torso))
+    t0 = time.perf_counter()
+    out = run()                                    # compiles
+    t_first = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = run()
+        times.append(time.perf_counter() - t0)
+    return min(times), t_first - min(times), {k: np.asarray(v) for k, v in out.items()}
+
+
+def bench_native(sc, inputs, n_steps, repeats, threads):
+    rollouts_native(sc.static, sc.model, inputs, 10, sc.head, sc.torso, threads=threads)  # build
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = rollouts_native(sc.static, sc.model, inputs, n_steps, sc.head, sc.torso,
+                              threads=threads)
+        times.append(time.perf_counter() - t0)
+    return min(times), out
+
+
+def agreement(res_a, res_b, head):
+    """Per-fall differences of two runs of the same falls, and their mean head peaks."""
+    pa, pb = res_a["peak_force"][:, head], res_b["peak_force"][:, head]
+    rel = np.abs(pa - pb) / np.maximum(pb, 1.0)
+    dpos = np.abs(res_a["xipos"] - res_b["xipos"]).max(axis=(1, 2))
+    same = res_a["status"] == res_b["status"]
+    ok = (rel <= HEAD_PEAK_RTOL) & (dpos <= FINAL_POS_TOL_M) & same
+    return dict(frac_within_tol=float(ok.mean()), head_peak_rel_median=float(np.median(rel)),
+                head_peak_rel_max=float(rel.max()), final_pos_median_m=float(np.median(dpos)),
+                final_pos_max_m=float(dpos.max()), status_same=float(same.mean()),
+                head_peak_mean_a_kN=float(pa.mean() / 1e3), head_peak_mean_b_kN=float(pb.mean() / 1e3))
+
+
+def mjx_float64(sc, mx64, inputs, n_steps):
+    """The MJX step (dynamics.mjx_step) in float64 on the same falls: head-peak environment
+    force and final segment positions (no reductions; batch.rollouts' carry is float32)."""
+    import jax.numpy as jnp
+    from fallsweep.physics.batch import initial_data, with_body
+    from fallsweep.physics.dynamics import mjx_step
+    b = jnp.asarray(sc.static.body_ids)
+
+    def one(inp):
+        m = with_body(mx64, inp.body)
+        d = initial_data(sc.static, m, inp)
+
+        def f(carry, _):
+            d, pk = carry
+            d, out = mjx_step(sc.static, m, d, inp.params, inp.ctrl)
+            return (d, jnp.maximum(pk, out.env_force_N)), None
+        (d, pk), _ = jax.lax.scan(f, (d, jnp.zeros(15, jnp.float64)), None, length=n_steps)
+        return dict(peak_force=pk, xipos=d.xipos[b])
+
+    with jax.enable_x64(True):
+        f64 = lambda a: (np.asarray(a, np.float64) if np.issubdtype(np.asarray(a).dtype, np.floating)
+                         else np.asarray(a))
+        out = jax.jit(jax.vmap(one))(jax.tree_util.tree_map(f64, inputs))
+        return {k: np.asarray(v) for k, v in out.items()}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--duration", type=float, default=1.5, help="simulated seconds per fall")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--ref64", type=int, default=16, help="falls also run on float64 MJX")
+    ap.add_argument("--results", default=str(Path(__file__).with_name("RESULTS.md")))
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args()
+    subject = Subject(1.75, 75.0, "male")
+    sc = Scenario(subject, Environment(), 5e-4)
+    n_steps = int(round(args.duration / sc.model.dt))
+    B = args.batch
+    inputs = sc.inputs(reference_falls(B))
+    ncpu = len(os.sched_getaffinity(0))
+    steps = B * n_steps
+    load0 = os.getloadavg()[0]
+
+    # MJX first (compile), then native and C-rollout alternately; the best of the repeats
+    mx = mjx.put_model(sc.model.mj_model)
+    t_mjx, t_compile, res_j = bench_mjx(sc, mx, jax.device_put(inputs), n_steps, 1)
+    n_ref = min(B, args.ref64)
+    with jax.enable_x64(True):
+        mx64 = mjx.put_model(sc.model.mj_model)
+    sub = jax.tree_util.tree_map(lambda a: np.asarray(a)[:n_ref], inputs)
+    t0 = time.perf_counter()
+    res_64 = mjx_float64(sc, mx64, sub, n_steps) if n_ref else None
+    t_64 = time.perf_counter() - t0
+    t_nat, t_nat1, c_roll = [], [], []
+    for _ in range(args.repeats):
+        t, res_n = bench_native(sc, inputs, n_steps, 1, None)
+        t_nat.append(t)
+        t_nat1.append(bench_native(sc, inputs, n_steps, 1, 1)[0])
+        c_roll.append(bench_c_native(subject, B, n_steps, ncpu))     # steps/s
+    c_roll = max(c_roll)
+    df = pd.DataFrame([dict(backend="native", batch=B, threads=ncpu, run_s=min(t_nat)),
+                       dict(backend="native", batch=B, threads=1, run_s=min(t_nat1)),
+                       dict(backend="mjx", batch=B, threads=ncpu, run_s=t_mjx),
+                       dict(backend="C-rollout", batch=B, threads=ncpu, run_s=steps / c_roll)])
+    df["steps_per_s"] = steps / df["run_s"]
+    df["x_C_rollout"] = df["steps_per_s"] / c_roll
+    df["x_mjx"] = df["steps_per_s"] / (steps / t_mjx)
+
+    ag = agreement(res_n, res_j, sc.head)
+    mean_rel = abs(ag["head_peak_mean_a_kN"] / ag["head_peak_mean_b_kN"] - 1)
+    ok32 = mean_rel <= HEAD_PEAK_RTOL and ag["status_same"] >= 0.9
+    if res_64 is not None:
+        h = sc.head
+        p64 = res_64["peak_force"][:, h]
+        rel64 = float(np.max(np.abs(res_n["peak_force"][:n_ref, h] - p64) / np.maximum(p64, 1.0)))
+        pos64 = float(np.abs(res_n["xipos"][:n_ref] - res_64["xipos"]).max())
+        ok64 = rel64 <= F64_HEAD_RTOL and pos64 <= F64_POS_TOL_M
+    passed = bool(ok32 and (res_64 is None or ok64))
+    cmd = "python " + " ".join([Path(sys.argv[0]).as_posix()] + sys.argv[1:])
+    fmt = lambda v: f"{v:.4g}"
+    ag_txt = ", ".join(f"{k} {fmt(v)}" for k, v in ag.items())
+    text = (f"\n## CPU backends: native vs MJX vs MuJoCo C, {dt.date.today().isoformat()}\n\n"
+            f"- machine: {machine()} (shared with other jobs: timings are the best of "
+            f"{args.repeats}, native and C-rollout alternating; 1-min load average "
+            f"{load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end)\n- command: `{cmd}`\n"
+            f"- falls: {B} standing falls (rigid tip 1.5-2.5 rad/s + push 50-500 N, random "
+            f"direction), {args.duration:g} s = {n_steps} steps at dt 0.5 ms, all reductions on; "
+            f"same inputs for native and MJX (MJX compile {t_compile:.0f} s, not counted)\n"
+            f"- baseline C-rollout: mujoco.rollout, exported MJCF with native contacts/limits/"
+            f"springs, {ncpu} threads: {c_roll:,.0f} steps/s\n\n"
+            f"```\n{df.to_string(index=False, float_format=fmt)}\n```\n\n"
+            f"- native vs MJX float32, all {B} falls (a = native, b = MJX; per fall within tol = "
+            f"head peak within {HEAD_PEAK_RTOL:.0%}, final segment positions within "
+            f"{FINAL_POS_TOL_M} m, same status): {ag_txt}; check mean head peak within "
+            f"{HEAD_PEAK_RTOL:.0%} ({mean_rel:.2%}) and status same >= 90 %: "
+            f"{'pass' if ok32 else 'FAIL'}\n")
+    if res_64 is not None:
+        text += (f"- native vs MJX float64 (the same mjx_step with jax x64, first {n_ref} falls, "
+                 f"{t_64:.0f} s incl. compile): max head-peak difference {rel64:.2g} relative, max "
+                 f"final segment position difference {pos64:.2g} m (native results are float32: "
+                 f"~1e-7); check <= {F64_HEAD_RTOL:g} and <= {F64_POS_TOL_M:g} m: "
+                 f"{'pass' if ok64 else 'FAIL'}\n")
+    text += f"- overall: {'PASS' if passed else 'FAIL'}\n"
+    print(text)
+    if not args.no_write:
+        with open(args.results, "a", encoding="utf-8") as f:
+            f.write(text)
+    return 0 if passed else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
