@@ -206,7 +206,7 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     done = 0
     while done < n_steps:
         k = min(every, n_steps - done)
-        state = B.chunk_advance(sc.static, mx, inputs, state, jnp.int32(k), sc.head)
+        state = B.advance_chunk(sc.static, mx, inputs, state, k, sc.head)
         done += k
         qs.append(np.asarray(state.d.qpos[lane]))
         vs.append(np.asarray(state.d.qvel[lane]))

@@ -118,10 +118,15 @@ def start(static: Static, mx: mjx.Model, inp: FallInputs, head: int) -> State:
     mx = with_body(mx, inp.body)
     d0 = initial_data(static, mx, inp)
     c0 = red.init(red.hic_windows(float(static.dt))[1])
-    one = _stepper(static, mx, inp, head)
-    shape = jax.eval_shape(lambda s: one(s)[1], State(d0, c0, None))
-    last = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shape)
-    return State(d0, c0, last)
+    return State(d0, c0, empty_sample(static, d0))
+
+
+def empty_sample(static: Static, d: mjx.Data) -> TrajectorySample:
+    """Zeros of a TrajectorySample's shapes (without tracing a step)."""
+    G = len(static.body_ids)
+    z = lambda *shape: jnp.zeros(shape, d.qpos.dtype)
+    return TrajectorySample(z(), z(*d.qpos.shape), z(*d.qvel.shape), z(G, 3), z(G, 3), z(G, 3),
+                            z(3, 3), z(G), z(G), z(G), z(G))
 
 
 def advance(static: Static, mx: mjx.Model, inp: FallInputs, state: State, k, head: int) -> State:
@@ -182,8 +187,15 @@ def rollouts(static: Static, mx: mjx.Model, inputs: FallInputs, n_steps: int, he
     Three compiled programs (start, advance, finish); the number of steps is an argument of
     ``chunk_advance``, not part of its shape, so every duration runs the same program."""
     state = chunk_start(static, mx, inputs, head)
-    state = chunk_advance(static, mx, inputs, state, jnp.int32(n_steps), head)
+    state = advance_chunk(static, mx, inputs, state, n_steps, head)
     return chunk_finish(static, state, torso)
+
+
+def advance_chunk(static: Static, mx: mjx.Model, inputs: FallInputs, state: State, k: int,
+                  head: int) -> State:
+    """``k`` more steps of a chunk through ``chunk_advance``, the program sweeps, the inverse
+    search and replays share (state donated)."""
+    return chunk_advance(static, mx, inputs, state, jnp.int32(k), head)
 
 
 def lower_rollouts(static: Static, mx: mjx.Model, inputs: FallInputs, head: int):
