@@ -1,6 +1,7 @@
 """Scale-out (fallsweep.scaleout, issue #8): every local device, and a Ray cluster.
 
-All sweeps here are one tiny configuration (8 falls of 0.3 s in chunks of 2) so that they share
+All sweeps here are one tiny configuration (16 falls of 0.3 s in chunks of 4: the chunk
+program of tests/test_sweep.py, the number of steps being an argument of it) so that they share
 one compiled chunk program per device; the persistent compilation cache (.cache/jax) carries
 it between the test process, the 4-device subprocess and the Ray workers.
 
@@ -30,9 +31,9 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = """\
 name = "scale"
 plan = "sobol"
-n_samples = 8
+n_samples = 16
 seed = 3
-chunk_size = 2
+chunk_size = 4
 
 [simulation]
 duration_s = 0.3
@@ -99,7 +100,7 @@ def test_all_local_devices_give_the_single_device_table(config_path, local_table
     every, rec_all = tables["all"]
     assert rec_one["devices"] == ["cpu:0"] and len(rec_all["devices"]) == 4
     assert len(_chunk_devices(tmp_path / "all" / "scale")) == 4      # every device ran a chunk
-    assert len(every) == 8 and every["sample_id"].tolist() == list(range(8))
+    assert len(every) == 16 and every["sample_id"].tolist() == list(range(16))
     pd.testing.assert_frame_equal(every, one)
     pd.testing.assert_frame_equal(tables["mixed"][0], one)
     pd.testing.assert_frame_equal(every, local_table)
@@ -144,11 +145,11 @@ def test_ray_cluster_resumes_a_local_run_and_survives_a_dead_worker(
     monkeypatch.setenv(FAULT_ENV, f"{flag}:3")
     assert main(["run", str(config_path), "--ray", ray_cluster, "--output-dir", str(tmp_path),
                  "--quiet"]) == 0
-    assert "8 falls" in capsys.readouterr().out
+    assert "16 falls" in capsys.readouterr().out
     killed_pid = int(flag.read_text())                           # the fault did happen ...
     table, rec = read_table(run_dir / "results.parquet")
     by_ray = [read_table(run_dir / "chunks" / f"chunk-{i:05d}.parquet")[1] for i in (2, 3)]
     assert all(m["pid"] != os.getpid() for m in by_ray)          # run by Ray workers ...
     assert by_ray[1]["pid"] != killed_pid                        # ... chunk 3 by another one
-    assert rec["chunks"] == 4 and len(table) == 8
+    assert rec["chunks"] == 4 and len(table) == 16
     pd.testing.assert_frame_equal(table, local_table)
