@@ -39,7 +39,7 @@ from fallsweep import Environment, Subject  # noqa: E402
 from fallsweep.physics.batch import rollouts  # noqa: E402
 from fallsweep.physics.native import rollouts_native  # noqa: E402
 from fallsweep.scenario import Scenario  # noqa: E402
-from sweep_throughput import bench_c_native, machine  # noqa: E402
+from sweep_throughput import machine  # noqa: E402
 
 #: per-fall agreement tolerances (tests/test_native.py::test_native_matches_mjx_float32)
 HEAD_PEAK_RTOL = 0.05
@@ -61,28 +61,49 @@ def reference_falls(n: int, seed: int = 0) -> pd.DataFrame:
         push_t0_s=0.05, push_duration_s=0.2, push_segment="upper_torso"))
 
 
-def bench_mjx(sc, mx, inputs, n_steps, repeats):
+def timed(fn):
+    """(result, wall s, process CPU s): the CPU time of all the process's threads, a measure
+    of the work that other jobs on a shared machine do not inflate as much as wall time."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w0, time.process_time() - c0
+
+
+def bench_mjx(sc, mx, inputs, n_steps):
     run = lambda: jax.block_until_ready(rollouts(sc.static, mx, inputs, n_steps, sc.head, sc.torso))
-    t0 = time.perf_counter()
-    out = run()                                    # compiles
-    t_first = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = run()
-        times.append(time.perf_counter() - t0)
-    return min(times), t_first - min(times), {k: np.asarray(v) for k, v in out.items()}
+    _, t_first, _ = timed(run)                         # compiles
+    out, wall, cpu = timed(run)
+    return wall, cpu, t_first, {k: np.asarray(v) for k, v in out.items()}
 
 
-def bench_native(sc, inputs, n_steps, repeats, threads):
-    rollouts_native(sc.static, sc.model, inputs, 10, sc.head, sc.torso, threads=threads)  # build
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = rollouts_native(sc.static, sc.model, inputs, n_steps, sc.head, sc.torso,
-                              threads=threads)
-        times.append(time.perf_counter() - t0)
-    return min(times), out
+def bench_native(sc, inputs, n_steps, threads):
+    # build the library and compile the reductions' block (the block shape of the timed call)
+    rollouts_native(sc.static, sc.model, inputs, min(200, n_steps), sc.head, sc.torso, threads=threads)
+    out, wall, cpu = timed(lambda: rollouts_native(sc.static, sc.model, inputs, n_steps, sc.head,
+                                                   sc.torso, threads=threads))
+    return wall, cpu, out
+
+
+def bench_c_rollout(subject, batch, n_steps, nthread):
+    """bench/sweep_throughput.bench_c_native's baseline (same model, states and call), with the
+    rollout call alone timed in wall and CPU time."""
+    import mujoco
+    from mujoco import rollout
+    from fallsweep.body.builder import build_spec
+    spec, _ = build_spec(subject, Environment(), native_contacts=True)
+    m = spec.compile()
+    datas = [mujoco.MjData(m) for _ in range(nthread)]
+    d = mujoco.MjData(m)
+    size = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    state = np.zeros((batch, size))
+    rng = np.random.default_rng(0)
+    for i in range(batch):
+        mujoco.mj_resetData(m, d)
+        d.qvel[3:6] = rng.normal(0, 1.0, 3)
+        mujoco.mj_getState(m, d, state[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    rollout.rollout(m, datas, state, nstep=10)
+    _, wall, cpu = timed(lambda: rollout.rollout(m, datas, state, nstep=n_steps))
+    return wall, cpu
 
 
 def agreement(res_a, res_b, head):
@@ -117,11 +138,30 @@ def mjx_float64(sc, mx64, inputs, n_steps):
         (d, pk), _ = jax.lax.scan(f, (d, jnp.zeros(15, jnp.float64)), None, length=n_steps)
         return dict(peak_force=pk, xipos=d.xipos[b])
 
-    with jax.enable_x64(True):
-        f64 = lambda a: (np.asarray(a, np.float64) if np.issubdtype(np.asarray(a).dtype, np.floating)
-                         else np.asarray(a))
-        out = jax.jit(jax.vmap(one))(jax.tree_util.tree_map(f64, inputs))
-        return {k: np.asarray(v) for k, v in out.items()}
+    assert jax.config.jax_enable_x64
+    f64 = lambda a: (np.asarray(a, np.float64) if np.issubdtype(np.asarray(a).dtype, np.floating)
+                     else np.asarray(a))
+    out = jax.jit(jax.vmap(one))(jax.tree_util.tree_map(f64, inputs))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def run_float64_subprocess(n_ref, batch, duration):
+    """mjx_float64 on the first n_ref reference falls, in a process with JAX_ENABLE_X64=1
+    (jax.enable_x64 as a context manager leaks dtypes between traces in JAX 0.10)."""
+    import pickle
+    import subprocess
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "res64.pkl"
+        env = dict(os.environ, JAX_ENABLE_X64="1")
+        subprocess.run([sys.executable, __file__, "--f64-worker", str(out), "--ref64", str(n_ref),
+                        "--batch", str(batch), "--duration", str(duration)], check=True, env=env)
+        with open(out, "rb") as f:
+            return pickle.load(f)
+
+
+def scenario():
+    return Scenario(Subject(1.75, 75.0, "male"), Environment(), 5e-4)
 
 
 def main():
@@ -132,10 +172,18 @@ def main():
     ap.add_argument("--ref64", type=int, default=16, help="falls also run on float64 MJX")
     ap.add_argument("--results", default=str(Path(__file__).with_name("RESULTS.md")))
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--f64-worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    subject = Subject(1.75, 75.0, "male")
-    sc = Scenario(subject, Environment(), 5e-4)
+    sc = scenario()
+    subject = sc.subject0
     n_steps = int(round(args.duration / sc.model.dt))
+    if args.f64_worker:                              # child of run_float64_subprocess
+        import pickle
+        inputs = sc.inputs(reference_falls(args.batch)[:args.ref64])
+        res = mjx_float64(sc, mjx.put_model(sc.model.mj_model), inputs, n_steps)
+        with open(args.f64_worker, "wb") as f:
+            pickle.dump(res, f)
+        return 0
     B = args.batch
     inputs = sc.inputs(reference_falls(B))
     ncpu = len(os.sched_getaffinity(0))
@@ -144,31 +192,32 @@ def main():
 
     # MJX first (compile), then native and C-rollout alternately; the best of the repeats
     mx = mjx.put_model(sc.model.mj_model)
-    t_mjx, t_compile, res_j = bench_mjx(sc, mx, jax.device_put(inputs), n_steps, 1)
+    t_mjx, cpu_mjx, t_first, res_j = bench_mjx(sc, mx, jax.device_put(inputs), n_steps)
     n_ref = min(B, args.ref64)
-    with jax.enable_x64(True):
-        mx64 = mjx.put_model(sc.model.mj_model)
-    sub = jax.tree_util.tree_map(lambda a: np.asarray(a)[:n_ref], inputs)
     t0 = time.perf_counter()
-    res_64 = mjx_float64(sc, mx64, sub, n_steps) if n_ref else None
+    res_64 = run_float64_subprocess(n_ref, B, args.duration) if n_ref else None
     t_64 = time.perf_counter() - t0
-    t_nat, t_nat1, c_roll = [], [], []
+    runs = {"native": [], "native-1": [], "C-rollout": []}
     for _ in range(args.repeats):
-        t, res_n = bench_native(sc, inputs, n_steps, 1, None)
-        t_nat.append(t)
-        t_nat1.append(bench_native(sc, inputs, n_steps, 1, 1)[0])
-        c_roll.append(bench_c_native(subject, B, n_steps, ncpu))     # steps/s
-    c_roll = max(c_roll)
-    df = pd.DataFrame([dict(backend="native", batch=B, threads=ncpu, run_s=min(t_nat)),
-                       dict(backend="native", batch=B, threads=1, run_s=min(t_nat1)),
-                       dict(backend="mjx", batch=B, threads=ncpu, run_s=t_mjx),
-                       dict(backend="C-rollout", batch=B, threads=ncpu, run_s=steps / c_roll)])
-    df["steps_per_s"] = steps / df["run_s"]
+        wall, cpu, res_n = bench_native(sc, inputs, n_steps, None)
+        runs["native"].append((wall, cpu))
+        runs["native-1"].append(bench_native(sc, inputs, n_steps, 1)[:2])
+        runs["C-rollout"].append(bench_c_rollout(subject, B, n_steps, ncpu))
+    best = {k: min(v) for k, v in runs.items()}
+    df = pd.DataFrame([dict(backend="native", threads=ncpu, wall_s=best["native"][0], cpu_s=best["native"][1]),
+                       dict(backend="native", threads=1, wall_s=best["native-1"][0], cpu_s=best["native-1"][1]),
+                       dict(backend="mjx", threads=ncpu, wall_s=t_mjx, cpu_s=cpu_mjx),
+                       dict(backend="C-rollout", threads=ncpu, wall_s=best["C-rollout"][0], cpu_s=best["C-rollout"][1])])
+    df.insert(1, "batch", B)
+    df["steps_per_s"] = steps / df["wall_s"]
+    df["steps_per_cpu_s"] = steps / df["cpu_s"]
+    c_roll = float(df.steps_per_s.iloc[3])
     df["x_C_rollout"] = df["steps_per_s"] / c_roll
-    df["x_mjx"] = df["steps_per_s"] / (steps / t_mjx)
+    df["x_C_rollout_cpu"] = df["steps_per_cpu_s"] / float(df.steps_per_cpu_s.iloc[3])
+    df["x_mjx"] = df["steps_per_s"] / float(df.steps_per_s.iloc[2])
 
     ag = agreement(res_n, res_j, sc.head)
-    mean_rel = abs(ag["head_peak_mean_a_kN"] / ag["head_peak_mean_b_kN"] - 1)
+    mean_rel = abs(ag["head_peak_mean_a_kN"] - ag["head_peak_mean_b_kN"]) / max(ag["head_peak_mean_b_kN"], 1e-9)
     ok32 = mean_rel <= HEAD_PEAK_RTOL and ag["status_same"] >= 0.9
     if res_64 is not None:
         h = sc.head
@@ -186,9 +235,12 @@ def main():
             f"{load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end)\n- command: `{cmd}`\n"
             f"- falls: {B} standing falls (rigid tip 1.5-2.5 rad/s + push 50-500 N, random "
             f"direction), {args.duration:g} s = {n_steps} steps at dt 0.5 ms, all reductions on; "
-            f"same inputs for native and MJX (MJX compile {t_compile:.0f} s, not counted)\n"
+            f"same inputs for native and MJX (MJX first call incl. compile {t_first:.0f} s, not counted)\n"
             f"- baseline C-rollout: mujoco.rollout, exported MJCF with native contacts/limits/"
-            f"springs, {ncpu} threads: {c_roll:,.0f} steps/s\n\n"
+            f"springs, {ncpu} threads: {c_roll:,.0f} steps/s\n"
+            f"- columns: wall time of the call, process CPU time (all threads), steps per wall "
+            f"second and per CPU second (x_*_cpu: at equal CPU time, the fair ratio when other "
+            f"jobs share the cores)\n\n"
             f"```\n{df.to_string(index=False, float_format=fmt)}\n```\n\n"
             f"- native vs MJX float32, all {B} falls (a = native, b = MJX; per fall within tol = "
             f"head peak within {HEAD_PEAK_RTOL:.0%}, final segment positions within "
