@@ -16,9 +16,15 @@ dynamics.applied_forces, ported to C) -> mj_fwdAcceleration -> the linearly impl
   function folds each block into the carry (the same ``reductions.update``, float32 as on the
   MJX path), and ``reductions.finalize`` makes the results.
 
-Agreement: against reference_c.CStepper (MuJoCo C + the JAX laws, float64) the trajectories are
-the same to rounding (tests/test_native.py); against the float32 MJX path they agree like two
-float32/float64 engines do, closely before the first impacts and as distributions after them.
+Agreement (tests/test_native.py, bench/cpu_backend.py): against reference_c.CStepper (MuJoCo C
++ the JAX laws, float64) max |qpos| difference 1e-12 over 0.2 s of contacts, push and drive
+(tested < 1e-8); against MJX run in float64 (jax x64) head peaks to 5e-8 and final positions to
+1e-7 m over 1.5 s falls.  Against the float32 MJX path single falls separate after impacts
+(float32 rounding, chaotic contacts); distributions agree.
+
+Threads: ``threads`` (default: all cores of the process's affinity) pthreads take lanes in turn;
+each lane advances a whole block before the next is taken.  Speed (bench/RESULTS.md): about
+40 k steps per CPU second on the 2-core development VM, 2.8x mujoco.rollout at equal CPU time.
 """
 
 from __future__ import annotations
