@@ -255,16 +255,26 @@ class RayExecutor:
     connection and leaves it open); :meth:`close` disconnects what it connected.
 
     Workers need the same fallsweep and JAX install as the driver.  Tasks ask for one GPU each
-    when the cluster reports GPUs, else ``num_cpus`` CPUs; the workers' persistent compilation
+    when the cluster reports GPUs, else ``num_cpus`` CPUs (default 1, or the environment's
+    ``FALLSWEEP_RAY_CPUS_PER_TASK``: Ray runs that many JAX threads per task, and one task per
+    that many CPUs of a node, each a process of about 1 GB); the workers' persistent compilation
     cache is the driver's directory (``JAX_COMPILATION_CACHE_DIR``) unless
     ``FALLSWEEP_RAY_CACHE_DIR`` names another one (e.g. on a shared file system)."""
 
-    def __init__(self, address: str, cfg, n_steps: int, *, num_cpus: float = 1,
+    def __init__(self, address: str, cfg, n_steps: int, *, num_cpus: float | None = None,
                  max_retries: int = RAY_MAX_RETRIES):
         try:
             import ray
         except ImportError:
             raise ConfigError("--ray: Ray is not installed; pip install 'fallsweep[ray]'") from None
+        if num_cpus is None:
+            raw = os.environ.get("FALLSWEEP_RAY_CPUS_PER_TASK", "1")
+            try:
+                num_cpus = float(raw)
+                assert num_cpus > 0
+            except (ValueError, AssertionError):
+                raise ConfigError(f"FALLSWEEP_RAY_CPUS_PER_TASK: {raw!r} is not a number of "
+                                  f"CPUs; allowed: a number > 0") from None
         self.ray = ray
         self.address = address
         self.cfg_json = json.dumps(cfg.to_dict(), sort_keys=True)
