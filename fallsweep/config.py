@@ -102,7 +102,10 @@ SCHEMA: dict[str, Any] = {
     "chunk_size": Field("int_or_auto", "auto",
                         "falls per batched call, or \"auto\" to size it to the device",
                         bounds=(1, 10_000_000)),
-    "backend": Field("choice", "mjx", "simulation back end", choices=("mjx",)),
+    "backend": Field("choice", "mjx",
+                     "simulation back end: \"mjx\" (JAX on MuJoCo MJX: CPU or GPU, float32) or "
+                     "\"native\" (MuJoCo C with the same laws compiled, float64, all CPU cores; "
+                     "fallsweep.physics.native)", choices=("mjx", "native")),
     "output_dir": Field("str", "results", "folder under which the run folder is created"),
     "simulation": {
         "duration_s": Field("float", 3.0, "simulated time of each fall", "s", (0.05, 30.0)),

@@ -18,7 +18,10 @@ bit for bit.  It can, because:
   program.
 
 The backend must be the run's (a CPU and a GPU disagree in the last bits, and chaos makes them
-diverge after impacts); a different backend is a one-line error.
+diverge after impacts); a different backend is a one-line error.  A table of the native
+backend (``backend = "native"``) is replayed by it (fallsweep.physics.native.
+rollouts_native_recorded: the same per-lane C stepping, the records folded in the sweep's
+blocks).
 """
 
 from __future__ import annotations
@@ -139,6 +142,40 @@ def load_table(path) -> tuple[pd.DataFrame, dict, Path]:
     return df, rec, p
 
 
+def _replay_mjx(B, sc, inputs, n_steps: int, lane: int, every: int, dt: float, progress: bool):
+    """The chunk through the sweep's own programs, ``every`` steps at a time: (results, the
+    lane's trajectory)."""
+    import jax
+    from mujoco import mjx
+
+    mx = mjx.put_model(sc.model.mj_model)
+    inputs = jax.device_put(inputs)
+    state = B.chunk_start(sc.static, mx, inputs, sc.head)
+    take = lambda tree: jax.tree_util.tree_map(lambda a: np.asarray(a[lane]), tree)  # noqa: E731
+    # initial state, after the settle onto the start surface
+    qs, vs, samples = [np.asarray(state.d.qpos[lane])], [np.asarray(state.d.qvel[lane])], []
+    done = 0
+    while done < n_steps:
+        k = min(every, n_steps - done)
+        state = B.advance_chunk(sc.static, mx, inputs, state, k, sc.head)
+        done += k
+        qs.append(np.asarray(state.d.qpos[lane]))
+        vs.append(np.asarray(state.d.qvel[lane]))
+        samples.append(take(state.last))
+        if progress and len(samples) % 100 == 0:
+            print(f"replay: {done}/{n_steps} steps", flush=True)
+    res = B.chunk_finish(sc.static, state, sc.torso)
+    # sample j >= 1: the state after block j (qpos, qvel) and that block's last step (the
+    # rest); sample 0 is the initial state, shown with the first step's forces
+    traj = {k: np.stack([getattr(s, k) for s in samples]) for k in samples[0]._fields}
+    out = {"time_s": np.concatenate([[0.0], traj["time_s"] + dt]),
+           "qpos": np.stack(qs), "qvel": np.stack(vs)}
+    for k in traj:
+        if k not in out:
+            out[k] = np.concatenate([traj[k][:1], traj[k]])
+    return res, out
+
+
 def pick_row(table, spec: str) -> int:
     """Row of the unflagged fall with the largest ``COLUMN`` (``COLUMN:min``: smallest)."""
     df, _, path = load_table(table)
@@ -158,8 +195,6 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     """Re-simulate row ``row`` of the results table ``table`` (path or run folder) and return
     its :class:`Replay` (trajectory sampled every ``every`` steps)."""
     import jax
-    import jax.numpy as jnp
-    from mujoco import mjx
 
     from fallsweep.config import load_config
     from fallsweep.physics import batch as B
@@ -172,7 +207,7 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
         raise ReplayError(f"every: expected an integer >= 1, got {every!r}")
     row = int(row)
     backend = rec.get("backend")
-    if backend is not None and backend != jax.default_backend():
+    if backend not in (None, "native") and backend != jax.default_backend():
         raise ReplayError(f"{path}: simulated on backend {backend!r}, this process runs "
                           f"{jax.default_backend()!r}; replay on the run's backend")
     cfg = load_config(rec["config"])
@@ -194,26 +229,15 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
         lane = row - i * chunk
     n_steps = int(rec.get("n_steps") or round(cfg.simulation.duration_s / cfg.simulation.dt_s))
     sc = scenario_of(cfg)
-    mx = mjx.put_model(sc.model.mj_model)
     inputs = sc.inputs(batch)
     lane_inputs = jax.tree_util.tree_map(lambda a: np.asarray(a)[lane], inputs)
-    inputs = jax.device_put(inputs)
-
-    state = B.chunk_start(sc.static, mx, inputs, sc.head)
-    take = lambda tree: jax.tree_util.tree_map(lambda a: np.asarray(a[lane]), tree)
-    # initial state, after the settle onto the start surface
-    qs, vs, samples = [np.asarray(state.d.qpos[lane])], [np.asarray(state.d.qvel[lane])], []
-    done = 0
-    while done < n_steps:
-        k = min(every, n_steps - done)
-        state = B.advance_chunk(sc.static, mx, inputs, state, k, sc.head)
-        done += k
-        qs.append(np.asarray(state.d.qpos[lane]))
-        vs.append(np.asarray(state.d.qvel[lane]))
-        samples.append(take(state.last))
-        if progress and len(samples) % 100 == 0:
-            print(f"replay: {done}/{n_steps} steps", flush=True)
-    res = B.chunk_finish(sc.static, state, sc.torso)
+    dt = float(cfg.simulation.dt_s)
+    if cfg.backend == "native":
+        from fallsweep.physics.native import rollouts_native_recorded
+        res, out = rollouts_native_recorded(sc.static, sc.model, inputs, n_steps, sc.head,
+                                            sc.torso, lane, every)
+    else:
+        res, out = _replay_mjx(B, sc, inputs, n_steps, lane, every, dt, progress)
     res = {k: np.asarray(v)[: len(rows)] for k, v in res.items()}
     frame = results_frame(rows.reset_index(drop=True), res, sc)
     replayed = frame.iloc[lane]
@@ -221,15 +245,6 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     cols = [c for c in frame.columns if c in df.columns and c != "sample_id"]
     mismatches = [c for c in cols if not _same(stored[c], replayed[c])]
 
-    # sample j >= 1: the state after block j (qpos, qvel) and that block's last step (the
-    # rest); sample 0 is the initial state, shown with the first step's forces
-    dt = float(cfg.simulation.dt_s)
-    traj = {k: np.stack([getattr(s, k) for s in samples]) for k in samples[0]._fields}
-    out = {"time_s": np.concatenate([[0.0], traj["time_s"] + dt]),
-           "qpos": np.stack(qs), "qvel": np.stack(vs)}
-    for k in traj:
-        if k not in out:
-            out[k] = np.concatenate([traj[k][:1], traj[k]])
     return Replay(str(path), row, stored, replayed, mismatches, out, cfg, sc, lane_inputs, dt,
                   rec)
 

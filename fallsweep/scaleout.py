@@ -103,6 +103,9 @@ def dispatch_chunk(sc, mx, rows: pd.DataFrame, chunk: int, n_steps: int, device=
     pad = chunk - len(rows)
     batch_rows = pd.concat([rows] + [rows.iloc[[-1]]] * pad, ignore_index=True) if pad else rows
     inputs = sc.inputs(batch_rows)
+    if getattr(sc, "backend", "mjx") == "native":   # MuJoCo C, all cores, synchronous
+        from fallsweep.physics.native import rollouts_native
+        return rollouts_native(sc.static, sc.model, inputs, n_steps, sc.head, sc.torso)
     if device is not None:
         inputs = jax.device_put(inputs, jax.sharding.SingleDeviceSharding(device))
     return rollouts(sc.static, mx, inputs, n_steps, sc.head, sc.torso)
@@ -138,6 +141,8 @@ def iter_local(sc, mx, samples: pd.DataFrame, chunk: int, n_steps: int, todo: Se
     Closing the generator early (an interrupted or failed run) stops the threads from taking
     new chunks; the chunks already on a device finish there and are dropped."""
     devs = resolve_devices(devices)
+    if getattr(sc, "backend", "mjx") == "native":
+        devs = devs[:1]        # the native backend threads over all cores itself
     default = len(devs) == 1 and devs[0] == jax.devices()[0]
     work: queue.SimpleQueue = queue.SimpleQueue()
     for i in todo:

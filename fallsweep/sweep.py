@@ -49,10 +49,12 @@ def environment_of(cfg: SweepConfig) -> Environment:
 
 def scenario_of(cfg: SweepConfig) -> Scenario:
     s = cfg.subject
-    return Scenario(Subject(s.stature_m, s.mass_kg, s.sex), environment_of(cfg),
-                    cfg.simulation.dt_s, cfg.simulation.rom_set,
-                    locked_dofs=cfg.simulation.locked_dofs,
-                    no_contact_segments=cfg.environment.no_contact_segments)
+    sc = Scenario(Subject(s.stature_m, s.mass_kg, s.sex), environment_of(cfg),
+                  cfg.simulation.dt_s, cfg.simulation.rom_set,
+                  locked_dofs=cfg.simulation.locked_dofs,
+                  no_contact_segments=cfg.environment.no_contact_segments)
+    sc.backend = cfg.backend
+    return sc
 
 
 def memory_per_fall_bytes(sc: Scenario, mx, n_steps: int, probe: int = 256) -> float | None:
@@ -74,7 +76,11 @@ def memory_per_fall_bytes(sc: Scenario, mx, n_steps: int, probe: int = 256) -> f
 
 def auto_chunk(n_falls: int, sc: Scenario | None = None, mx=None, n_steps: int = 1) -> int:
     """CPU: CPU_CHUNK falls.  GPU: as many falls as fit in half of the device memory (from the
-    compiled program's memory analysis), at most GPU_CHUNK_MAX."""
+    compiled program's memory analysis), at most GPU_CHUNK_MAX.  Native backend: 8 falls per
+    core, at least CPU_CHUNK."""
+    if sc is not None and getattr(sc, "backend", "mjx") == "native":
+        import os
+        return max(1, min(max(CPU_CHUNK, 8 * (os.cpu_count() or 1)), n_falls))
     if jax.default_backend() == "cpu":
         return max(1, min(CPU_CHUNK, n_falls))
     chunk = GPU_CHUNK_MAX
@@ -201,7 +207,8 @@ def _run_chunks(cfg, out_root, samples, sc, n_steps, devs, cluster, progress, st
     run_dir = out_root / cfg.name
     where = cluster.describe() if cluster is not None else {"devices": [str(d) for d in devs]}
     record = results_io.run_record(cfg, {
-        "backend": jax.default_backend(), "device": str(jax.devices()[0]),
+        "backend": "native" if cfg.backend == "native" else jax.default_backend(),
+        "device": "cpu (MuJoCo C, all cores)" if cfg.backend == "native" else str(jax.devices()[0]),
         "n_steps": n_steps, "dt_s": cfg.simulation.dt_s, **where})
     store = results_io.ChunkStore(run_dir, cfg.hash(), record)
     mx = __import__("mujoco").mjx.put_model(sc.model.mj_model) if sc is not None else None

@@ -254,3 +254,23 @@ def test_missing_compiler_is_a_one_line_error(monkeypatch, tmp_path, floor_model
         native.NativeBatch(dynamics.static_of(floor_model), floor_model, inputs, 0)
     msg = str(e.value)
     assert "\n" not in msg and "no C compiler" in msg
+
+
+def test_native_sweep_table_and_its_replay_are_exact(tmp_path):
+    """backend = "native" runs the sweep on the C backend (run record says so), and replaying
+    a row of that table reproduces it bit for bit with the native stepping."""
+    from fallsweep.replay import replay
+    from fallsweep.sweep import run_sweep
+
+    cfg = {"name": "native_sweep", "plan": "sobol", "n_samples": 5, "seed": 2, "chunk_size": 4,
+           "backend": "native", "simulation": {"duration_s": 0.6},
+           "space": {"push_force_N": {"range": [200.0, 500.0]}, "push_segment": "upper_torso"}}
+    df = run_sweep(cfg, output_dir=tmp_path, progress=False)
+    table = tmp_path / "native_sweep" / "results.parquet"
+    from fallsweep.results import read_table
+    assert read_table(table)[1]["backend"] == "native"
+    assert len(df) == 5 and set(df["status"]) <= {"ok", "not_at_rest"}
+    rp = replay(table, 4, every=7)
+    assert rp.exact, rp.mismatches
+    assert np.float32(rp.traj["qpos"][-1][0]) == df.iloc[4]["final.root.x_m"]
+    assert rp.traj["time_s"][-1] == pytest.approx(0.6, abs=1e-9)

@@ -178,8 +178,13 @@ def evaluate(scenario, params: pd.DataFrame, n_steps: int, batch: int) -> pd.Dat
         part = rows.iloc[start:start + batch].reset_index(drop=True)
         pad = batch - len(part)
         full = pd.concat([part] + [part.iloc[[-1]]] * pad, ignore_index=True) if pad else part
-        res = rollouts(scenario.static, mx, scenario.inputs(full), int(n_steps), scenario.head,
-                       scenario.torso)
+        if getattr(scenario, "backend", "mjx") == "native":
+            from fallsweep.physics.native import rollouts_native
+            res = rollouts_native(scenario.static, scenario.model, scenario.inputs(full),
+                                  int(n_steps), scenario.head, scenario.torso)
+        else:
+            res = rollouts(scenario.static, mx, scenario.inputs(full), int(n_steps),
+                           scenario.head, scenario.torso)
         res = {k: np.asarray(v)[: len(part)] for k, v in res.items()}
         frames.append(results_frame(part, res, scenario))
     return pd.concat(frames, ignore_index=True)
@@ -198,7 +203,7 @@ def _scenario(cfg: SweepConfig):
     d = cfg.to_dict()
     key = json.dumps({"subject": d["subject"], "environment": d["environment"],
                       "dt": d["simulation"]["dt_s"], "rom": d["simulation"]["rom_set"],
-                      "locked": d["simulation"]["locked_dofs"],
+                      "locked": d["simulation"]["locked_dofs"], "backend": d["backend"],
                       "platform": d["space"].get("platform_height_m")}, sort_keys=True)
     if key not in _SCENARIOS:
         if len(_SCENARIOS) >= 4:
@@ -777,7 +782,8 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     record = results_io.run_record(cfg, {
         "n_samples": int(len(table)),
         "seeds": {"plan": cfg.seed, "search": seed},
-        "backend": jax.default_backend(), "device": str(jax.devices()[0]),
+        "backend": "native" if cfg.backend == "native" else jax.default_backend(),
+        "device": str(jax.devices()[0]),
         "n_steps": n_steps, "dt_s": cfg.simulation.dt_s,
         "inverse": {
             "method": method, "budget": budget, "seed": seed, "top_k": top_k,

@@ -363,3 +363,62 @@ def rollouts_native(static: Static, model, inputs, n_steps: int, head: int, tors
     out = {k: np.asarray(v) for k, v in res.items()}
     out["time_end"] = t_end.astype(np.float32)
     return out
+
+
+def rollouts_native_recorded(static: Static, model, inputs, n_steps: int, head: int,
+                             torso: int, lane: int, every: int, threads: int | None = None,
+                             block: int = 200):
+    """``rollouts_native`` plus the trajectory of one lane every ``every`` steps (replay).
+
+    The physics is stepped ``every`` steps at a time (the C stepping does not depend on how
+    the steps are cut, tests/test_native.py) and the per-step records are folded in blocks of
+    exactly ``block`` steps, as ``rollouts_native`` folds them, so the reductions are bit for
+    bit those of the sweep.  Returns (results dict, trajectory dict of NumPy arrays: time_s,
+    qpos, qvel after each ``every`` steps with the initial state first, and the per-step
+    record fields of the last step of each piece)."""
+    nb = NativeBatch(static, model, inputs, head, threads)
+    n15, n36 = red.hic_windows(float(static.dt))
+    dt = jnp.float32(static.dt)
+    block = max(1, min(int(block), int(n_steps)))
+    carry = _carry0(nb.n, n36)
+    traj = {"time_s": [0.0], "qpos": [nb.qpos[lane].copy()], "qvel": [nb.qvel[lane].copy()],
+            "rec": []}
+    pending, filled, done = [], 0, 0
+    while done < n_steps:
+        k_block = min(block, n_steps - done)          # the block rollouts_native would step
+        while filled < k_block:
+            k = min(every, k_block - filled)
+            rec = nb.step(k)
+            pending.append(rec)
+            filled += k
+            traj["time_s"].append(float(nb.time[lane]))
+            traj["qpos"].append(nb.qpos[lane].copy())
+            traj["qvel"].append(nb.qvel[lane].copy())
+            traj["rec"].append(rec[lane, -1])
+        rec = np.concatenate(pending, axis=1)
+        valid = np.arange(block) < k_block
+        if k_block < block:
+            rec = np.concatenate([rec, np.zeros((nb.n, block - k_block, nb.rsize), np.float32)],
+                                 axis=1)
+        carry = _reduce_block(carry, rec, valid, dt, head, 0, n15, n36)
+        done += k_block
+        pending, filled = [], 0
+    b = np.asarray(static.body_ids)
+    xipos = np.array([d.xipos[b] for d in nb.datas])
+    torso_xmat = np.array([d.xmat[b[torso]].reshape(3, 3) for d in nb.datas])
+    t_end = nb.time
+    res = _finalize(carry, t_end.astype(np.float32), nb.qpos.astype(np.float32),
+                    xipos.astype(np.float32), torso_xmat.astype(np.float32))
+    out = {k: np.asarray(v) for k, v in res.items()}
+    out["time_end"] = t_end.astype(np.float32)
+    recs = np.stack(traj["rec"])[None]                   # (1, T, R)
+    fields = nb.split(recs)
+    tr = {"time_s": np.asarray(traj["time_s"]), "qpos": np.stack(traj["qpos"]),
+          "qvel": np.stack(traj["qvel"])}
+    names = {"com_pos": "xipos", "com_vel": "com_vel", "ang_vel": "ang_vel",
+             "head_xmat": "head_xmat", "env_force": "env_force_N", "env_depth": "env_depth_m",
+             "self_force": "self_force_N", "floor_depth": "floor_depth_m"}
+    for src, dst in names.items():
+        a = fields[src][0]
+        tr[dst] = np.concatenate([a[:1], a])             # t = 0 shows the first piece's values
+    return out, tr
