@@ -33,6 +33,7 @@ from fallsweep.sweep import run_sweep
 import jax
 t_import = time.perf_counter() - t0
 cfg = {"name": "latency", "plan": "sobol", "n_samples": FALLS, "seed": 0, "chunk_size": FALLS,
+       "backend": BACKEND,
        "simulation": {"duration_s": DURATION},
        "space": {"push_force_N": {"range": [100.0, 400.0]}, "push_segment": "upper_torso"}}
 t1 = time.perf_counter()
@@ -44,9 +45,9 @@ print(json.dumps({"import_s": t_import, "first_result_s": t_first,
 """
 
 
-def run_child(cache: str, falls: int, duration: float, outdir: str) -> dict:
+def run_child(cache: str, falls: int, duration: float, outdir: str, backend: str) -> dict:
     code = (CHILD.replace("FALLS", str(falls)).replace("DURATION", repr(duration))
-            .replace("OUTDIR", repr(outdir)))
+            .replace("OUTDIR", repr(outdir)).replace("BACKEND", repr(backend)))
     env = {**os.environ, "FALLSWEEP_CACHE_DIR": cache, "JAX_COMPILATION_CACHE_DIR": cache,
            "PYTHONPATH": str(ROOT)}
     t0 = time.perf_counter()
@@ -63,35 +64,46 @@ def main(argv=None) -> int:
     p.add_argument("--falls", type=int, default=4)
     p.add_argument("--duration", type=float, default=0.5)
     p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--backends", default="mjx,native")
     p.add_argument("--no-write", action="store_true")
     p.add_argument("--results", default=str(ROOT / "bench" / "RESULTS.md"))
     a = p.parse_args(argv)
-    rows = []
-    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
-        rows.append(("cold (empty cache)", run_child(cache, a.falls, a.duration, out + "/c")))
-        for i in range(a.repeats):
-            rows.append((f"warm #{i + 1}", run_child(cache, a.falls, a.duration, out + f"/w{i}")))
-    lines = [f"{'run':20s} {'import_s':>9s} {'first_result_s':>15s} {'process_s':>10s}"]
-    for name, r in rows:
-        lines.append(f"{name:20s} {r['import_s']:9.2f} {r['first_result_s']:15.2f} "
-                     f"{r['process_wall_s']:10.2f}")
-    table = "\n".join(lines)
-    print(table)
-    cold = rows[0][1]["first_result_s"]
-    warm = min(r["first_result_s"] for _, r in rows[1:])
-    warm_total = min(r["process_wall_s"] for _, r in rows[1:])
-    print(f"cold/warm first result: {cold / warm:.1f}x")
+    sections = []
+    for backend in a.backends.split(","):
+        rows = []
+        with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
+            rows.append(("cold (empty cache)", run_child(cache, a.falls, a.duration, out + "/c",
+                                                         backend)))
+            for i in range(a.repeats):
+                rows.append((f"warm #{i + 1}", run_child(cache, a.falls, a.duration,
+                                                         out + f"/w{i}", backend)))
+        lines = [f"{'backend':8s} {'run':20s} {'import_s':>9s} {'first_result_s':>15s} "
+                 f"{'process_s':>10s}"]
+        for name, r in rows:
+            lines.append(f"{backend:8s} {name:20s} {r['import_s']:9.2f} "
+                         f"{r['first_result_s']:15.2f} {r['process_wall_s']:10.2f}")
+        table = "\n".join(lines)
+        print(table)
+        cold = rows[0][1]["first_result_s"]
+        warm = min(r["first_result_s"] for _, r in rows[1:])
+        warm_total = min(r["process_wall_s"] for _, r in rows[1:])
+        line = (f"- {backend}: warm first result {warm:.2f} s (whole process {warm_total:.2f} s "
+                f"incl. imports and interpreter start); cold {cold:.2f} s; ratio cold/warm "
+                f"{cold / warm:.1f}x")
+        print(line)
+        sections.append((line, table))
     if not a.no_write:
-        machine = f"{platform.node()}: {os.cpu_count()} CPU cores, backend {rows[0][1]['backend']}"
+        machine = f"{platform.node()}: {os.cpu_count()} CPU cores, load average " \
+                  f"{os.getloadavg()[0]:.1f}"
         text = (f"\n## latency, warm compilation cache, {dt.date.today().isoformat()}\n\n"
                 f"- machine: {machine}\n"
-                f"- command: `python bench/latency.py --falls {a.falls} --duration {a.duration}`\n"
+                f"- command: `python bench/latency.py --falls {a.falls} --duration {a.duration} "
+                f"--backends {a.backends}`\n"
                 f"- what: a fresh process runs a sweep of {a.falls} falls of {a.duration} s "
                 f"(one chunk) and reports import time and first result (scenario, trace, "
                 f"compile or cache load, run); baseline = the same process with an empty cache\n"
-                f"- warm first result {warm:.2f} s (whole process {warm_total:.2f} s incl. "
-                f"imports and interpreter start); cold {cold:.2f} s; ratio cold/warm "
-                f"{cold / warm:.1f}x\n\n```\n{table}\n```\n")
+                + "".join(f"{line}\n" for line, _ in sections)
+                + "\n```\n" + "\n".join(t for _, t in sections) + "\n```\n")
         with open(a.results, "a", encoding="utf-8") as f:
             f.write(text)
     return 0
