@@ -336,24 +336,39 @@ def _finalize(carry, t_end, qpos, xipos, torso_xmat):
     return jax.vmap(red.finalize)(carry, t_end, qpos, xipos, torso_xmat)
 
 
-def rollouts_native(static: Static, model, inputs, n_steps: int, head: int, torso: int,
-                    threads: int | None = None, block: int = 200) -> dict:
-    """A chunk of falls on the native backend; the dict of batch.rollouts (NumPy arrays)."""
-    nb = NativeBatch(static, model, inputs, head, threads)
+def _fold(nb: NativeBatch, static: Static, n_steps: int, head: int, block: int,
+          every: int | None = None, after_piece=None):
+    """Step every lane ``n_steps`` and fold the per-step records into the reduction carries,
+    in blocks of exactly ``block`` steps (the last one padded, its padding masked).  Within a
+    block the physics is stepped ``every`` steps at a time (default: the whole block) and
+    ``after_piece(record)`` is called after each piece; how the steps are cut does not change
+    the C stepping (tests/test_native.py), and the blocks are the same whatever ``every``, so
+    the reductions are bit for bit the same."""
     n15, n36 = red.hic_windows(float(static.dt))
     dt = jnp.float32(static.dt)
     block = max(1, min(int(block), int(n_steps)))
+    every = block if every is None else max(1, int(every))
     carry = _carry0(nb.n, n36)
-    pelvis = 0
     done = 0
     while done < n_steps:
-        k = min(block, n_steps - done)
-        rec = nb.step(k)
-        valid = np.arange(block) < k
-        if k < block:
-            rec = np.concatenate([rec, np.zeros((nb.n, block - k, nb.rsize), np.float32)], axis=1)
-        carry = _reduce_block(carry, rec, valid, dt, head, pelvis, n15, n36)
-        done += k
+        k_block = min(block, n_steps - done)
+        pieces, filled = [], 0
+        while filled < k_block:
+            k = min(every, k_block - filled)
+            pieces.append(nb.step(k))
+            filled += k
+            if after_piece is not None:
+                after_piece(pieces[-1])
+        rec = pieces[0] if len(pieces) == 1 else np.concatenate(pieces, axis=1)
+        if k_block < block:
+            rec = np.concatenate([rec, np.zeros((nb.n, block - k_block, nb.rsize), np.float32)],
+                                 axis=1)
+        carry = _reduce_block(carry, rec, np.arange(block) < k_block, dt, head, 0, n15, n36)
+        done += k_block
+    return carry
+
+
+def _results(nb: NativeBatch, static: Static, carry, torso: int) -> dict:
     b = np.asarray(static.body_ids)
     xipos = np.array([d.xipos[b] for d in nb.datas])
     torso_xmat = np.array([d.xmat[b[torso]].reshape(3, 3) for d in nb.datas])
@@ -365,56 +380,33 @@ def rollouts_native(static: Static, model, inputs, n_steps: int, head: int, tors
     return out
 
 
+def rollouts_native(static: Static, model, inputs, n_steps: int, head: int, torso: int,
+                    threads: int | None = None, block: int = 200) -> dict:
+    """A chunk of falls on the native backend; the dict of batch.rollouts (NumPy arrays)."""
+    nb = NativeBatch(static, model, inputs, head, threads)
+    return _results(nb, static, _fold(nb, static, n_steps, head, block), torso)
+
+
 def rollouts_native_recorded(static: Static, model, inputs, n_steps: int, head: int,
                              torso: int, lane: int, every: int, threads: int | None = None,
                              block: int = 200):
-    """``rollouts_native`` plus the trajectory of one lane every ``every`` steps (replay).
-
-    The physics is stepped ``every`` steps at a time (the C stepping does not depend on how
-    the steps are cut, tests/test_native.py) and the per-step records are folded in blocks of
-    exactly ``block`` steps, as ``rollouts_native`` folds them, so the reductions are bit for
-    bit those of the sweep.  Returns (results dict, trajectory dict of NumPy arrays: time_s,
-    qpos, qvel after each ``every`` steps with the initial state first, and the per-step
-    record fields of the last step of each piece)."""
+    """``rollouts_native`` plus the trajectory of one lane every ``every`` steps (replay):
+    the same blocks of ``block`` steps (so bit for bit the same reductions), stepped ``every``
+    steps at a time.  Returns (results dict, trajectory dict of NumPy arrays: time_s, qpos,
+    qvel after each piece with the initial state first, and the per-step record fields of the
+    last step of each piece)."""
     nb = NativeBatch(static, model, inputs, head, threads)
-    n15, n36 = red.hic_windows(float(static.dt))
-    dt = jnp.float32(static.dt)
-    block = max(1, min(int(block), int(n_steps)))
-    carry = _carry0(nb.n, n36)
-    traj = {"time_s": [0.0], "qpos": [nb.qpos[lane].copy()], "qvel": [nb.qvel[lane].copy()],
-            "rec": []}
-    pending, filled, done = [], 0, 0
-    while done < n_steps:
-        k_block = min(block, n_steps - done)          # the block rollouts_native would step
-        while filled < k_block:
-            k = min(every, k_block - filled)
-            rec = nb.step(k)
-            pending.append(rec)
-            filled += k
-            traj["time_s"].append(float(nb.time[lane]))
-            traj["qpos"].append(nb.qpos[lane].copy())
-            traj["qvel"].append(nb.qvel[lane].copy())
-            traj["rec"].append(rec[lane, -1])
-        rec = np.concatenate(pending, axis=1)
-        valid = np.arange(block) < k_block
-        if k_block < block:
-            rec = np.concatenate([rec, np.zeros((nb.n, block - k_block, nb.rsize), np.float32)],
-                                 axis=1)
-        carry = _reduce_block(carry, rec, valid, dt, head, 0, n15, n36)
-        done += k_block
-        pending, filled = [], 0
-    b = np.asarray(static.body_ids)
-    xipos = np.array([d.xipos[b] for d in nb.datas])
-    torso_xmat = np.array([d.xmat[b[torso]].reshape(3, 3) for d in nb.datas])
-    t_end = nb.time
-    res = _finalize(carry, t_end.astype(np.float32), nb.qpos.astype(np.float32),
-                    xipos.astype(np.float32), torso_xmat.astype(np.float32))
-    out = {k: np.asarray(v) for k, v in res.items()}
-    out["time_end"] = t_end.astype(np.float32)
-    recs = np.stack(traj["rec"])[None]                   # (1, T, R)
-    fields = nb.split(recs)
-    tr = {"time_s": np.asarray(traj["time_s"]), "qpos": np.stack(traj["qpos"]),
-          "qvel": np.stack(traj["qvel"])}
+    times, qs, vs, recs = [0.0], [nb.qpos[lane].copy()], [nb.qvel[lane].copy()], []
+
+    def keep(rec):
+        times.append(float(nb.time[lane]))
+        qs.append(nb.qpos[lane].copy())
+        vs.append(nb.qvel[lane].copy())
+        recs.append(rec[lane, -1])
+
+    out = _results(nb, static, _fold(nb, static, n_steps, head, block, every, keep), torso)
+    fields = nb.split(np.stack(recs)[None])            # (1, T, R)
+    tr = {"time_s": np.asarray(times), "qpos": np.stack(qs), "qvel": np.stack(vs)}
     names = {"com_pos": "xipos", "com_vel": "com_vel", "ang_vel": "ang_vel",
              "head_xmat": "head_xmat", "env_force": "env_force_N", "env_depth": "env_depth_m",
              "self_force": "self_force_N", "floor_depth": "floor_depth_m"}
