@@ -59,7 +59,9 @@ def bench_mjx(sc, mx, batch, n_steps, repeats):
     mem = compiled.memory_analysis()
     per_fall = None
     if mem is not None:
-        per_fall = (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes) / batch
+        alias = getattr(mem, "alias_size_in_bytes", 0) or 0      # the donated state, once
+        per_fall = (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes
+                    - alias) / batch
     run = lambda: rollouts(sc.static, mx, inputs, n_steps, sc.head, sc.torso)
     out = run()                   # start/finish programs compile here; advance is cached
     jax.block_until_ready(out)

@@ -58,9 +58,10 @@ def scenario_of(cfg: SweepConfig) -> Scenario:
 
 
 def memory_per_fall_bytes(sc: Scenario, mx, n_steps: int, probe: int = 256) -> float | None:
-    """Device memory per fall of the compiled batched rollout (XLA memory analysis of a probe
-    batch: arguments + outputs + temporaries, divided by the batch).  O(1) in n_steps: the
-    carry holds reductions, not the trajectory."""
+    """Device memory per fall of the compiled batched rollout (XLA memory analysis of the
+    advance program for a probe batch: arguments + outputs - donated (aliased) buffers +
+    temporaries, divided by the batch).  O(1) in n_steps by construction: the number of steps
+    is an argument of the program, and the carry holds reductions, not the trajectory."""
     import pandas as pd
     rows = pd.DataFrame({"sample_id": np.arange(probe)})
     inputs = sc.inputs(rows)
@@ -71,7 +72,9 @@ def memory_per_fall_bytes(sc: Scenario, mx, n_steps: int, probe: int = 256) -> f
         return None
     if mem is None:
         return None
-    return (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes) / probe
+    alias = getattr(mem, "alias_size_in_bytes", 0) or 0   # donated state: counted once
+    return (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes
+            - alias) / probe
 
 
 def auto_chunk(n_falls: int, sc: Scenario | None = None, mx=None, n_steps: int = 1) -> int:
