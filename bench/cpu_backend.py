@@ -87,21 +87,9 @@ def bench_native(sc, inputs, n_steps, threads):
 def bench_c_rollout(subject, batch, n_steps, nthread):
     """bench/sweep_throughput.bench_c_native's baseline (same model, states and call), with the
     rollout call alone timed in wall and CPU time."""
-    import mujoco
     from mujoco import rollout
-    from fallsweep.body.builder import build_spec
-    spec, _ = build_spec(subject, Environment(), native_contacts=True)
-    m = spec.compile()
-    datas = [mujoco.MjData(m) for _ in range(nthread)]
-    d = mujoco.MjData(m)
-    size = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    state = np.zeros((batch, size))
-    rng = np.random.default_rng(0)
-    for i in range(batch):
-        mujoco.mj_resetData(m, d)
-        d.qvel[3:6] = rng.normal(0, 1.0, 3)
-        mujoco.mj_getState(m, d, state[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    rollout.rollout(m, datas, state, nstep=10)
+    from sweep_throughput import c_native_setup
+    m, datas, state = c_native_setup(subject, batch, nthread)
     _, wall, cpu = timed(lambda: rollout.rollout(m, datas, state, nstep=n_steps))
     return wall, cpu
 

@@ -21,7 +21,6 @@ import datetime as dt
 import os
 import platform
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -91,7 +90,9 @@ def bench_c_same_laws(sc, n_steps):
     return n_steps / (time.perf_counter() - t0)
 
 
-def bench_c_native(subject, n_batch, n_steps, nthread):
+def c_native_setup(subject, n_batch, nthread):
+    """The C-native baseline's model, per-thread data and initial states (standing, random
+    root angular velocity), warmed up: what bench_c_native and bench/cpu_backend.py time."""
     from mujoco import rollout
     spec, _ = build_spec(subject, Environment(), native_contacts=True)
     m = spec.compile()
@@ -105,6 +106,12 @@ def bench_c_native(subject, n_batch, n_steps, nthread):
         d.qvel[3:6] = rng.normal(0, 1.0, 3)
         mujoco.mj_getState(m, d, state[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
     rollout.rollout(m, datas, state, nstep=10)
+    return m, datas, state
+
+
+def bench_c_native(subject, n_batch, n_steps, nthread):
+    from mujoco import rollout
+    m, datas, state = c_native_setup(subject, n_batch, nthread)
     t0 = time.perf_counter()
     rollout.rollout(m, datas, state, nstep=n_steps)
     return n_batch * n_steps / (time.perf_counter() - t0)

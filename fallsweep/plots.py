@@ -49,12 +49,11 @@ def figure_has_data(fig) -> bool:
     """True when some axes of ``fig`` hold data: a line with points, a non-empty collection,
     an image, or bars."""
     for ax in fig.axes:
-        if any(len(ln.get_xdata()) for ln in ax.lines):
+        if ax.images or any(len(ln.get_xdata()) for ln in ax.lines):
             return True
-        if any(getattr(c, "get_offsets", lambda: [])() is not None
-               and len(c.get_offsets()) for c in ax.collections):
+        if any(len(c.get_offsets()) for c in ax.collections):
             return True
-        if ax.images or any(p.get_height() > 0 for p in ax.patches if hasattr(p, "get_height")):
+        if any(p.get_height() > 0 for p in ax.patches if hasattr(p, "get_height")):
             return True
     return False
 
@@ -152,7 +151,6 @@ def posture_overlay(candidates: pd.DataFrame, observation=None, k: int = 5, segm
             ax.scatter([r[f"final.{s}.{i}_m"] for s in TREE_ORDER],
                        [r[f"final.{s}.{j}_m"] for s in TREE_ORDER], s=8, color=color)
     if observation is not None:
-        from fallsweep.inverse.observation import Observation  # noqa: F401
         for seg, lm in observation.positions.items():
             vals = {a: (v, s) for a, v, s in lm.axes()}
             for ax, (i, j) in zip(axes, (("x", "y"), ("x", "z"))):

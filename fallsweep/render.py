@@ -132,8 +132,8 @@ def render_frames(rp, indices, view: str = "side", width: int = 640, height: int
     cam.azimuth, cam.elevation, cam.distance = az, el, dist
     q = rp.traj["qpos"]
     pelvis = rp.traj["xipos"][:, 0, :]
-    center, fixed_dist = _framing(rp, indices, float(m.vis.global_.fovy))
     if not follow:
+        center, fixed_dist = _framing(rp, indices, float(m.vis.global_.fovy))
         cam.lookat[:] = center
         cam.distance = fixed_dist if view != "top" else max(dist, fixed_dist)
     frames = []

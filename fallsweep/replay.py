@@ -255,8 +255,6 @@ def write_outputs(rp: Replay, out_dir, *, video: str | None = "gif") -> dict:
     ``forces.png``, ``candidate.xml`` (MJCF with keyframes start / final),
     ``trajectory.parquet`` and ``replay.json`` (source, row, exact, mismatching columns).
     Returns {name: path}."""
-    import json
-
     from fallsweep import plots, render
 
     out = Path(out_dir)

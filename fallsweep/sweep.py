@@ -26,7 +26,7 @@ from fallsweep.body.anthropometry import Subject
 from fallsweep.body.environment import Environment
 from fallsweep.body.segments import TREE_ORDER
 from fallsweep.config import SweepConfig, load_config
-from fallsweep.physics.batch import lower_rollouts, rollouts
+from fallsweep.physics.batch import lower_rollouts
 from fallsweep.physics.reductions import STATUS
 from fallsweep.posture import LABELS, label_code
 from fallsweep.scenario import Scenario

@@ -3,7 +3,6 @@ picture (decoded PNG with content, not a blank canvas); the replays they make ar
 
 import base64
 import io
-import os
 from pathlib import Path
 
 import numpy as np
