@@ -25,7 +25,7 @@ plots: $(STAMP)
 
 # the README's figures: a balcony sweep, its plots, and its hardest head impact replayed
 pictures: $(STAMP)
-	$(PY) -m fallsweep.cli run configs/balcony.toml --quiet
+	$(PY) -m fallsweep.cli run configs/balcony.toml --backend native --quiet
 	$(PY) -m fallsweep.cli plot results/balcony --output-dir docs/images
 	$(PY) -m fallsweep.cli replay results/balcony --pick injury.head.peak_force_N \
 		--output-dir results/balcony/replay-readme

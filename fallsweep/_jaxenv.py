@@ -6,6 +6,9 @@
   flag, so the flags are set only for jaxlib 0.10.x, and never when the user already set them.
 * MuJoCo's offscreen OpenGL: on a Linux machine without a screen (no DISPLAY / WAYLAND_DISPLAY)
   ``MUJOCO_GL=egl`` unless the user chose one (MuJoCo reads it when first imported).
+* MJX's import prints "Failed to import warp" (and mujoco_warp) to stdout when the optional
+  NVIDIA Warp back end is absent, which it always is for fallsweep: MJX is imported here once
+  with those two lines dropped (anything else it prints goes through).
 * JAX's persistent compilation cache (``FALLSWEEP_CACHE_DIR``, default ``~/.cache/fallsweep/jax``)
   so that a second process does not pay the 10-45 s MJX compile again.
 """
@@ -49,4 +52,21 @@ def configure() -> None:
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 
+def _import_mjx_quietly() -> None:
+    import contextlib
+    import io
+
+    if "mujoco.mjx" in sys.modules:
+        return
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(buf):
+            import mujoco.mjx  # noqa: F401
+    finally:
+        for line in buf.getvalue().splitlines():
+            if not line.startswith(("Failed to import warp", "Failed to import mujoco_warp")):
+                print(line)
+
+
 configure()
+_import_mjx_quietly()

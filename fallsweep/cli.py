@@ -1,4 +1,6 @@
-"""Command line: ``fallsweep run | replay | plot | validate | inverse | demo | export-mjcf``."""
+"""fallsweep: batched simulations of passive human falls (seed model of Pascoletti et al. 2019)
+for forensic reconstruction.  Commands: run, inverse, replay, plot, report, validate, demo,
+export-mjcf; `fallsweep COMMAND --help` for each."""
 
 from __future__ import annotations
 
@@ -17,7 +19,8 @@ def _cmd_export(args) -> int:
     return 0
 
 
-def _print_table(df, path) -> None:
+def print_table(df, path) -> None:
+    """The first rows of a results table, its status counts and where it is."""
     import pandas as pd
 
     show = ["sample_id", "status", "final.label", "impact.first_segment", "injury.head.peak_force_N",
@@ -34,11 +37,11 @@ def _cmd_run(args) -> int:
     from fallsweep.config import load_config
     from fallsweep.sweep import run_sweep
 
-    cfg = load_config(args.config, args.set or ())
+    cfg = load_config(args.config, _overrides(args))
     df = run_sweep(cfg, output_dir=args.output_dir, progress=not args.quiet,
                    devices=args.devices, ray_address=args.ray)
     out = Path(args.output_dir or cfg.output_dir) / cfg.name / "results.parquet"
-    _print_table(df, out)
+    print_table(df, out)
     return 0
 
 
@@ -105,6 +108,14 @@ def _cmd_inverse(args) -> int:
     from fallsweep.inverse.search import check_options, inverse_search, load_case
 
     case = load_case(args.case)
+    sets = _overrides(args)
+    if sets:   # --set / --backend act on the case's [sweep] table (keys as in a sweep config)
+        from fallsweep.config import ConfigError, load_config
+        try:
+            cfg = load_config(case.config, sets)
+        except ConfigError as exc:
+            raise ConfigError(f"--set {exc}") from None
+        case = type(case)(case.name, cfg, case.observation, case.options)
     given = {k: getattr(args, k) for k in ("budget", "method", "seed")
              if getattr(args, k) is not None}
     opts = {**case.options, **check_options(given, "--")}
@@ -129,27 +140,37 @@ def _cmd_inverse(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    from pathlib import Path
-
-    from fallsweep.config import load_config
     from fallsweep.demo import run_demo
-    from fallsweep.sweep import run_sweep
 
-    run_demo(duration_s=2.5)
-    cfg = load_config("quickstart", args.set or ())
-    print(f"\nquickstart sweep: {cfg.n_falls} falls ({cfg.plan} plan, {cfg.simulation.duration_s} s each)")
-    df = run_sweep(cfg, progress=True)
-    _print_table(df, Path(cfg.output_dir) / cfg.name / "results.parquet")
+    run_demo(_overrides(args), output_dir=args.output_dir, pictures=not args.no_pictures)
     return 0
 
 
+def _overrides(args) -> list[str]:
+    """--set KEY=VALUE strings, then --backend as backend=NAME."""
+    sets = list(getattr(args, "set", None) or ())
+    if getattr(args, "backend", None):
+        sets.append(f"backend={args.backend}")
+    return sets
+
+
+_SET_HELP = "override a config key, e.g. --set subject.stature_m=1.80 (repeatable)"
+_BACKEND_HELP = ("mjx (JAX on MuJoCo MJX, CPU or GPU, float32) or native (MuJoCo C, float64, "
+                 "all CPU cores, ~10x MJX on a CPU); default: the config's (mjx)")
+
+
 def main(argv=None) -> int:
+    from fallsweep.config import keys_help
+
     p = argparse.ArgumentParser(prog="fallsweep", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="run (or resume) a sweep from a config file or preset name")
+    r = sub.add_parser("run", help="run (or resume) a sweep from a config file or preset name",
+                       description="Run (or resume) a sweep: each fall reduced to one row of "
+                                   "<output_dir>/<name>/results.parquet.",
+                       epilog=keys_help(), formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("config", help="path to a TOML config, or a preset name (configs/*.toml)")
-    r.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="override a config key, e.g. --set subject.stature_m=1.80 (repeatable)")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE", help=_SET_HELP)
+    r.add_argument("--backend", choices=("mjx", "native"), default=None, help=_BACKEND_HELP)
     r.add_argument("--output-dir", default=None, help="results root (default: the config's output_dir)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--devices", default="all", metavar="all|N",
@@ -177,8 +198,10 @@ def main(argv=None) -> int:
     pl.add_argument("--output-dir", default=None, help="default: <table folder>/plots/")
     pl.set_defaults(fn=_cmd_plot)
     v = sub.add_parser("validate", help="seed Table 6, head drop, falls from height (--full: more falls, convergence)")
-    v.add_argument("--full", action="store_true")
-    v.add_argument("--output-dir", default="results")
+    v.add_argument("--full", action="store_true",
+                   help="16 falls per Table 6 scenario (default 4) and the time-step "
+                        "convergence checks; tens of minutes on a laptop CPU")
+    v.add_argument("--output-dir", default="results", help="writes <dir>/validation/")
     v.set_defaults(fn=_cmd_validate)
     inv = sub.add_parser("inverse", help="search the falls that reproduce an observed final "
                                          "posture (a case file: [sweep] prior + [observation])")
@@ -191,6 +214,10 @@ def main(argv=None) -> int:
     inv.add_argument("--output-dir", default=None,
                      help="results root (default: the case's sweep output_dir); "
                           "writes <root>/<case name>/")
+    inv.add_argument("--set", action="append", metavar="KEY=VALUE",
+                     help="override a key of the case's [sweep] table (as in a sweep config), "
+                          "e.g. --set simulation.duration_s=3 (repeatable)")
+    inv.add_argument("--backend", choices=("mjx", "native"), default=None, help=_BACKEND_HELP)
     inv.add_argument("--quiet", action="store_true", help="no progress lines")
     inv.set_defaults(fn=_cmd_inverse)
     e = sub.add_parser("export-mjcf", help="write the body as an MJCF file MuJoCo's viewer opens")
@@ -200,8 +227,13 @@ def main(argv=None) -> int:
     e.add_argument("--platform", type=float, default=None, help="platform height in m")
     e.add_argument("-o", "--output", required=True)
     e.set_defaults(fn=_cmd_export)
-    d = sub.add_parser("demo", help="one fall, then the quickstart sweep into results/")
-    d.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a quickstart key")
+    d = sub.add_parser("demo", help="the embedded default job: 256 pushed falls on the native "
+                                    "backend into results/demo/, with pictures (~1 min)")
+    d.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a key of the demo config (fallsweep.demo.DEMO_CONFIG)")
+    d.add_argument("--backend", choices=("mjx", "native"), default=None, help=_BACKEND_HELP)
+    d.add_argument("--output-dir", default=None, help="results root (default: results)")
+    d.add_argument("--no-pictures", action="store_true", help="only the table")
     d.set_defaults(fn=_cmd_demo)
     args = p.parse_args(argv)
     try:

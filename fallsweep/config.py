@@ -782,3 +782,64 @@ def load_config(path_or_dict, overrides=()) -> SweepConfig:
         else:
             raw = _read_toml(p)
     return _validate(apply_overrides(raw, list(overrides)))
+
+
+# --------------------------------------------------------------------------------------------
+# Help text (``fallsweep run --help``)
+# --------------------------------------------------------------------------------------------
+
+def _preset_summary(name: str) -> str:
+    """First comment line of a preset file (its description), or ''."""
+    path = CONFIG_DIR / f"{name}.toml"
+    try:
+        for line in path.read_text(encoding="utf-8").splitlines():
+            text = line.lstrip("# ").strip()
+            if line.startswith("#") and text:
+                return text
+    except OSError:
+        pass
+    return ""
+
+
+def keys_help(width: int = 96) -> str:
+    """Plain-text list of the presets, every config key (with default, unit and allowed range)
+    and every sweepable parameter, for ``fallsweep run --help``; generated from SCHEMA,
+    PARAMETERS and PRESETS so it cannot drift from what the validator accepts."""
+    import textwrap
+
+    out = ["presets (fallsweep run NAME, files in configs/):"]
+    for name in PRESETS:
+        out.append(f"  {name:22s} " + textwrap.shorten(_preset_summary(name), width - 25,
+                                                         placeholder=" ..."))
+    out.append("")
+    out.append("config keys (in the file, or --set KEY=VALUE):")
+
+    def field_line(key: str, f: Field) -> str:
+        rng = ""
+        if f.choices and f.kind == "choice":
+            rng = " | ".join(f.choices)
+        elif f.bounds is not None:
+            rng = _allowed(*f.bounds, f.unit, f.lo_open)
+        default = "none" if f.default is None else f.default
+        return f"  {key:34s} default {default!s:8s} {rng}"
+
+    for k, f in SCHEMA.items():
+        if isinstance(f, Field):
+            out.append(field_line(k, f))
+    for sec, fields in SCHEMA.items():
+        if isinstance(fields, dict):
+            for k, f in fields.items():
+                out.append(field_line(f"{sec}.{k}", f))
+    out.append("")
+    out.append("space parameters (space.NAME = value | {values=[...]} | {range=[lo, hi]} | "
+               "{grid=[lo, hi, n]} | {dist=\"normal\"|\"truncnormal\", ...}):")
+    for p in PARAMETERS.values():
+        rng = ("one of the segments" if p.choices else "free labels") if p.categorical else \
+            _allowed(p.lo, p.hi, p.unit, p.lo_open)
+        out.append(textwrap.fill(f"{p.name:24s} {rng:22s} {p.doc}", width, initial_indent="  ",
+                                 subsequent_indent=" " * 50))
+    for prefix, doc in PARAMETER_FAMILIES.items():
+        out.append(f"  {prefix + '.<dof>_deg':24s} {doc}")
+    out.append(textwrap.fill("<dof>: " + ", ".join(DOF_NAMES), width, initial_indent="  ",
+                             subsequent_indent="    "))
+    return "\n".join(out)

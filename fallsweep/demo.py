@@ -1,39 +1,127 @@
-"""``make demo``: one fall of the default subject, its final posture and peak head force."""
+"""``make demo`` / ``fallsweep demo``: the embedded default job, end to end, in about a minute on
+a 2-core laptop.
+
+It runs :data:`DEMO_CONFIG` (256 pushes on the torso of a standing 1.75 m / 75 kg man, the
+``quickstart`` preset's space) on the native MuJoCo C backend (float64, every CPU core; about
+10x MJX on a CPU, bench/RESULTS.md), into ``results/demo/`` (a run name of its own, so that it
+never blocks the README's later ``fallsweep run quickstart``), prints the table's head, the
+statuses and what they mean, the injury reading of the hardest head impact, and saves two
+pictures: the ground plan of all falls and the final posture of that hardest impact
+(replayed and checked bit for bit against the table).  Running it again reuses the finished
+table (a sweep resumes where it stopped).
+"""
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
-import numpy as np
+#: The embedded default job: the quickstart preset's pushes on the native backend.
+DEMO_CONFIG = {
+    "name": "demo",
+    "plan": "sobol",
+    "n_samples": 256,
+    "seed": 0,
+    "chunk_size": 64,
+    "backend": "native",
+    "simulation": {"duration_s": 2.5},
+    "subject": {"stature_m": 1.75, "mass_kg": 75.0, "sex": "male"},
+    "space": {
+        "mode": "push",
+        "push_force_N": {"range": [50.0, 500.0]},
+        "push_azimuth_deg": {"range": [-180.0, 180.0]},
+        "push_segment": {"values": ["upper_torso", "central_torso"]},
+        "push_height_frac": 0.5,
+        "push_t0_s": 0.05,
+        "push_duration_s": 0.2,
+    },
+}
+
+#: What each fall status means (fallsweep.physics.reductions), printed under the table.
+STATUS_MEANING = {
+    "ok": "came to rest, no numerical trouble",
+    "not_at_rest": "still moving at the end of the simulated time (mostly rocking on the "
+                   "ellipsoids: the contacts have no rolling resistance yet, issue 16); its "
+                   "final.* columns are not a rest position - longer duration_s helps",
+    "penetration": "a segment sank deeper into a surface than the contact law can represent",
+    "unstable": "the integration diverged (NaN or runaway speed); never ranked as a match",
+}
 
 
-def run_demo(duration_s: float = 2.5) -> dict:
-    from fallsweep.body.anthropometry import Subject
-    from fallsweep.body.builder import build_model
-    from fallsweep.physics import dynamics, rollout
-    from fallsweep.posture import LABELS, label_code
+def status_lines(counts: dict) -> list[str]:
+    """One line per status present: count and meaning."""
+    return [f"  {k:12s} {int(n):4d}  {STATUS_MEANING.get(k, '')}" for k, n in counts.items()]
 
-    subject = Subject(1.75, 75.0, "male")
-    model = build_model(subject)
-    params = dynamics.default_params(model)
-    qpos = model.standing_qpos()
-    qvel = np.zeros(model.mj_model.nv)
-    qvel[4] = -1.0  # backward pitch rate of the whole body about the root (rad/s)
+
+def run_demo(overrides=(), output_dir: str | None = None, pictures: bool = True) -> dict:
+    """Run the demo sweep (``overrides``: dotted ``KEY=VALUE`` strings on DEMO_CONFIG), print
+    its summary and write its pictures; returns {"table": path, "frame": DataFrame,
+    "files": {name: path}, "wall_s": seconds}."""
+    from fallsweep.config import load_config
+    from fallsweep.sweep import run_sweep
+
     t0 = time.perf_counter()
-    res, _ = rollout.simulate(model, qpos, qvel, params, dynamics.no_controls(), duration_s, every=4)
-    qf = np.asarray(res["qpos"])
+    cfg = load_config(DEMO_CONFIG, overrides)
+    root = Path(output_dir or cfg.output_dir)
+    print(f"fallsweep demo: {cfg.n_falls} pushes on the torso of a standing "
+          f"{cfg.subject.stature_m} m / {cfg.subject.mass_kg} kg {cfg.subject.sex} "
+          f"(50-500 N for 0.2 s, every direction), {cfg.simulation.duration_s} s each, "
+          f"backend {cfg.backend}, into {root / cfg.name}/")
+    df = run_sweep(cfg, output_dir=str(root), progress=True)
+    table = root / cfg.name / "results.parquet"
+    from fallsweep.cli import print_table
+
+    print_table(df, table)
+    print("what the statuses mean:")
+    for line in status_lines(df["status"].value_counts().to_dict()):
+        print(line)
+    files: dict = {}
+    ok = df[df["status"].isin(["ok", "not_at_rest"])]
+    if len(ok):
+        row = int(ok["injury.head.peak_force_N"].idxmax())
+        r = df.loc[row]
+        print(f"hardest head impact: row {row}, push {r['param.push_force_N']:.0f} N at "
+              f"azimuth {r['param.push_azimuth_deg']:+.0f} deg on the "
+              f"{r['param.push_segment']}, landed {r['final.label']}, first contact "
+              f"{r['impact.first_segment']}")
+        try:
+            from fallsweep.injury import interpret
+            for line in interpret(r):
+                print(f"  {line}")
+        except ImportError:
+            print(f"  head peak {r['injury.head.peak_force_N'] / 1e3:.1f} kN, "
+                  f"HIC15 {r['injury.hic15']:.0f}")
+        if pictures:
+            files.update(_pictures(df, table, row, root / cfg.name / "pictures"))
     wall = time.perf_counter() - t0
-    head = model.segment_index("head")
-    peak_head = float(np.asarray(res["peak_force"])[head])
-    t_peak = float(np.asarray(res["peak_time"])[head])
-    torso = model.segment_index("upper_torso")
-    label = LABELS[int(label_code(np.asarray(res["torso_xmat"]), qf[2]))]
-    print(f"fallsweep demo: {subject.sex}, {subject.stature_m} m, {subject.mass_kg} kg, "
-          f"standing on a rigid floor, backward pitch rate 1 rad/s, {duration_s} s "
-          f"(dt {model.dt * 1e3:.1f} ms, MJX on {__import__('jax').default_backend()}, {wall:.1f} s wall)")
-    print(f"  final root (mid-hip) position: x {qf[0]:+.3f} m, y {qf[1]:+.3f} m, z {qf[2]:+.3f} m")
-    print(f"  final posture label: {label}")
-    print(f"  peak head contact force: {peak_head / 1e3:.2f} kN at t = {t_peak:.3f} s")
-    for i, name in enumerate(model.dof_names):
-        print(f"    {name:24s} {np.degrees(qf[7 + i]):+7.1f} deg")
-    return dict(peak_head_force_N=peak_head, label=label, qpos=qf)
+    print(f"demo done in {wall:.0f} s.  Next: `fallsweep replay {table} --row N` for any row, "
+          f"`fallsweep plot {table}`, or the README's walkthrough.")
+    return {"table": table, "frame": df, "files": files, "wall_s": wall}
+
+
+def _pictures(df, table: Path, row: int, out: Path) -> dict:
+    """Ground plan of all falls and the replayed final posture of ``row``; a rendering failure
+    (no EGL/OSMesa) is reported in one line, the table stays."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fallsweep import plots
+
+    files = {}
+    fig = plots.ground_plan(df)
+    files["ground_plan"] = plots.save_figure(fig, out / "ground_plan.png")
+    plt.close(fig)
+    try:
+        from fallsweep import render
+        from fallsweep.replay import replay
+
+        rp = replay(table, row)
+        files["final_posture"] = render.final_posture(rp, out / f"final_row{row:05d}.png")
+        exact = "bit for bit" if rp.exact else f"NOT exactly ({len(rp.mismatches)} columns differ)"
+        print(f"  replayed row {row}: reproduces the table {exact}")
+    except Exception as exc:  # noqa: BLE001 - pictures are optional; the table is the result
+        print(f"  (no render of row {row}: {type(exc).__name__}: {str(exc).splitlines()[0]})")
+    for k, v in files.items():
+        print(f"  picture {k:14s} {v}")
+    return files

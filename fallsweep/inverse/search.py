@@ -782,7 +782,8 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     record = results_io.run_record(cfg, {
         "n_samples": int(len(table)),
         "seeds": {"plan": cfg.seed, "search": seed},
-        "backend": "native" if cfg.backend == "native" else jax.default_backend(),
+        "backend": cfg.backend,
+        "platform": "cpu" if cfg.backend == "native" else jax.default_backend(),
         "device": str(jax.devices()[0]),
         "n_steps": n_steps, "dt_s": cfg.simulation.dt_s,
         "inverse": {
