@@ -245,7 +245,9 @@ def write_mjcf(rp, path) -> Path:
     spec.add_key(name="start", qpos=q[0].tolist(), qvel=v[0].tolist(), time=0.0)
     spec.add_key(name="final", qpos=q[-1].tolist(), time=float(rp.traj["time_s"][-1]))
     spec.compile()
-    xml = spec.to_xml()
+    from fallsweep.body.builder import spec_to_xml
+
+    xml = spec_to_xml(spec)          # the keyframes exactly (to_xml keeps 6 digits)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".xml.tmp")

@@ -109,7 +109,21 @@ def test_pictures_animation_and_mjcf_are_written(replayed, tmp_path):
     assert gif.n_frames >= 25      # 1.2 s at 25 frames/s
     m = mujoco.MjModel.from_xml_path(str(files["mjcf"]))
     assert m.nkey == 2 and m.nv == 32
-    np.testing.assert_allclose(m.key_qpos[1], replayed.traj["qpos"][-1], atol=1e-6)
+    # keyframes are written exactly (builder.spec_to_xml): start and final states read back bit
+    # for bit (float32 widened to float64; same run, no dependence on the CPU's float32 bits),
+    # the root quaternion as MuJoCo normalises a keyframe's quaternion
+    q, v = (np.asarray(replayed.traj[k], np.float64) for k in ("qpos", "qvel"))
+    lin = np.r_[0:3, 7:m.nq]
+    for key, i in ((0, 0), (1, -1)):
+        np.testing.assert_array_equal(m.key_qpos[key, lin], q[i, lin])
+        quat = q[i, 3:7]
+        np.testing.assert_allclose(m.key_qpos[key, 3:7], quat / np.linalg.norm(quat), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(m.key_qvel[0], v[0])
+    assert m.key_time[1] == float(replayed.traj["time_s"][-1])
+    # native joint limits at the simulation's ROM, in radians (issue 13: they were 57.3x too
+    # tight); the ROM does not depend on the swept stature.  MuJoCo writes 6 digits: < 5e-6 rad
+    assert m.jnt_limited[1:].all()
+    np.testing.assert_allclose(m.jnt_range, replayed.scenario.model.mj_model.jnt_range, rtol=0, atol=1e-5)
     traj = pd.read_parquet(files["trajectory"])
     assert len(traj) == len(replayed.traj["time_s"]) and "head.env_force_N" in traj.columns
     summary = json.loads(files["summary"].read_text())

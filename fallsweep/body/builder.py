@@ -91,6 +91,11 @@ def build_spec(subject: Subject, environment: Environment | None = None, *,
         raise ValueError(f"dt = {dt} is out of range; allowed 1e-5 to 5e-3 s")
     table = segment_table(subject)
     spec = mujoco.MjSpec()
+    # Every angle given to the spec is in radians (joint ranges from joints.rom_rad).  MjSpec
+    # defaults to MJCF's degrees, and MuJoCo converts the range of a *limited* hinge from
+    # degrees at compile time: the export models (limited joints) came out 57.3x too tight
+    # (issue 13).  The simulation models (unlimited joints, ranges not converted) are unchanged.
+    spec.compiler.degree = False
     spec.modelname = f"fallsweep_{subject.sex}_{subject.stature_m:.3f}m_{subject.mass_kg:.1f}kg"
     spec.option.timestep = dt
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
@@ -198,12 +203,56 @@ def build_model(subject: Subject, environment: Environment | None = None, *,
     )
 
 
+#: keyframe attributes of MJCF (``<key>``) and the MjsKey field each is written from
+_KEY_FIELDS = ("time", "qpos", "qvel", "act", "ctrl", "mpos", "mquat")
+
+
+def spec_to_xml(spec: mujoco.MjSpec) -> str:
+    """``spec.to_xml()`` (the spec compiled) with its keyframes written exactly.
+
+    MuJoCo writes every number with 6 significant digits.  That is ample for the model (lengths,
+    masses and ranges to a few ppm) but not for a keyframe, which is a simulated state: there
+    each value is rewritten as the shortest decimal that reads back as the same float64
+    (``repr``), so ``MjModel.from_xml_path(...).key_qpos`` equals the state given to ``add_key``
+    bit for bit (a float32 state too, widened to float64), except that MuJoCo normalises the
+    quaternions of a keyframe when it compiles one.  The rest of the text is left as MuJoCo
+    wrote it."""
+    import re
+    import xml.etree.ElementTree as ET
+
+    xml = spec.to_xml()
+    keys = list(spec.keys)
+    by_name = {k.name: k for k in keys if k.name}
+    count = 0
+
+    def exact(match: re.Match) -> str:
+        nonlocal count
+        text = match.group(0)
+        el = ET.fromstring(text)
+        key = by_name.get(el.get("name") or "", keys[count] if count < len(keys) else None)
+        count += 1
+        if key is None:
+            raise AssertionError(f"keyframe {el.get('name')!r} of the XML is not in the spec")
+        for attr in _KEY_FIELDS:
+            if attr not in el.attrib:
+                continue                     # MuJoCo's default (qpos0, zeros): exact already
+            values = np.atleast_1d(np.asarray(getattr(key, attr), dtype=np.float64))
+            if len(values) != len(el.get(attr).split()):
+                raise AssertionError(f"keyframe {key.name!r}: {attr} written with another length")
+            digits = " ".join(repr(float(x)) for x in values)
+            text, n = re.subn(rf'(\s{attr}=")[^"]*(")', lambda m: m.group(1) + digits + m.group(2), text)
+            assert n == 1, (key.name, attr)
+        return text
+
+    return re.sub(r"<key\b[^>]*/>", exact, xml)
+
+
 def export_mjcf(subject: Subject, path: str, environment: Environment | None = None,
                 dt: float = DEFAULT_DT) -> str:
     """Write an MJCF that MuJoCo's viewer opens and simulates (native contacts and limits)."""
     spec, _ = build_spec(subject, environment, dt=dt, native_contacts=True)
     spec.compile()
-    xml = spec.to_xml()
+    xml = spec_to_xml(spec)
     import os, tempfile
     d = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(dir=d, suffix=".xml.tmp")
