@@ -36,7 +36,8 @@ PRIOR = {
     "push_duration_s": 0.2,
     "pitch_deg": {"range": [0.0, 10.0]},
 }
-SCENE = {"name": "inverse_test", "chunk_size": BATCH, "simulation": {"duration_s": 2.0},
+SCENE = {"name": "inverse_test", "chunk_size": BATCH, "backend": "native",
+         "simulation": {"duration_s": 2.0},
          "environment": {"platform_height_m": 1.0, "platform_edge_x_m": 0.3}, "space": PRIOR}
 FIXED = {"push_segment": "upper_torso", "push_t0_s": 0.05, "push_duration_s": 0.2}
 
