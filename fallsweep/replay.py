@@ -253,8 +253,8 @@ def write_outputs(rp: Replay, out_dir, *, video: str | None = "gif") -> dict:
     """Everything ``fallsweep replay`` writes for one replayed fall, into ``out_dir``:
     ``final.png`` (side and top view), ``keyframes.png``, ``fall.gif`` / ``fall.mp4``,
     ``forces.png``, ``candidate.xml`` (MJCF with keyframes start / final),
-    ``trajectory.parquet`` and ``replay.json`` (source, row, exact, mismatching columns).
-    Returns {name: path}."""
+    ``trajectory.parquet`` and ``replay.json`` (source, row, exact, mismatching columns, and
+    ``injury_risk``: injury_summary of the row).  Returns {name: path}."""
     from fallsweep import plots, render
 
     out = Path(out_dir)
@@ -273,10 +273,21 @@ def write_outputs(rp: Replay, out_dir, *, video: str | None = "gif") -> dict:
                                                         {"source": rp.source, "row": rp.row})
     summary = {"source": rp.source, "row": rp.row, "sample_id": int(rp.table_row["sample_id"]),
                "exact": rp.exact, "mismatches": rp.mismatches,
-               "key_times_s": rp.key_times(), "files": {k: str(v) for k, v in files.items()}}
+               "key_times_s": rp.key_times(), "files": {k: str(v) for k, v in files.items()},
+               "injury_risk": injury_summary(rp.table_row)}
     results_io.write_json_atomic(summary, out / "replay.json")
     files["summary"] = out / "replay.json"
     return files
+
+
+def injury_summary(row: pd.Series) -> dict:
+    """The injury-risk interpretation of a table row for replay.json: ``lines`` (printable,
+    fallsweep.injury.interpret) and ``values`` (its ``risk.*`` columns; null where NaN)."""
+    from fallsweep import injury
+
+    vals = injury.row_risks(row)
+    return {"lines": injury.interpret(row),
+            "values": {k: (v if np.isfinite(v) else None) for k, v in vals.items()}}
 
 
 def trajectory_frame(rp: Replay) -> pd.DataFrame:

@@ -97,7 +97,8 @@ def auto_chunk(n_falls: int, sc: Scenario | None = None, mx=None, n_steps: int =
 
 
 def results_frame(samples: pd.DataFrame, res: dict, sc: Scenario) -> pd.DataFrame:
-    """Flat, namespaced, unit-suffixed columns, one row per fall."""
+    """Flat, namespaced, unit-suffixed columns, one row per fall (the ``risk.*`` columns last:
+    fallsweep.injury.risk_columns)."""
     n = len(samples)
     cols: dict[str, np.ndarray] = {"sample_id": samples["sample_id"].to_numpy(np.int64)}
     for k in samples.columns:
@@ -170,6 +171,10 @@ def results_frame(samples: pd.DataFrame, res: dict, sc: Scenario) -> pd.DataFram
     cols["rest.time_s"] = np.asarray(res["rest_time"], float)
     cols["sim.max_depth_m"] = np.asarray(res["max_depth"], float)
     cols["sim.max_speed_mps"] = np.asarray(res["max_speed"], float)
+    # injury-risk interpretation (fallsweep.injury, decisions I1-I8): element-wise functions of
+    # the columns above, so a replayed row reproduces them bit for bit
+    from fallsweep.injury import risk_columns
+    cols.update(risk_columns(cols))
     return pd.DataFrame(cols)
 
 
