@@ -6,7 +6,8 @@
 * ``mjx``: fallsweep.physics.batch.rollouts on the CPU (float32, one compiled batch);
 * ``C-rollout``: ``mujoco.rollout`` on all cores with the exported MJCF (native ellipsoid
   contacts, joint limits and linear springs instead of the seed's laws; the baseline of issue #7,
-  built by bench/sweep_throughput.bench_c_native);
+  built by bench/sweep_throughput.c_native_setup; before 2026-12-16 its joint limits were 57.3x
+  too tight, issue 13);
 
 and the agreement of native and MJX on the same falls (head peak force, final segment positions,
 status; the tolerances of tests/test_native.py::test_native_matches_mjx_float32).

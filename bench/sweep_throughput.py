@@ -9,7 +9,9 @@ Baselines (same process, same host):
   reference_c, the force function jitted and called once per step, one thread);
 * ``C-native``: ``mujoco.rollout`` on all cores with the exported MJCF (MuJoCo's native ellipsoid
   contacts, joint limits and linear springs in place of the seed's laws): what plain MuJoCo C
-  does per core on a model of this size, an upper bound for a compiled-law C backend.
+  does per core on a model of this size, an upper bound for a compiled-law C backend.  Figures
+  before 2026-12-16 stepped this model with joint limits 57.3x too tight (issue 13: a body
+  that fell as one rigid piece).
 
 Appends a section to bench/RESULTS.md (date, machine, command, table, ratios).
 """
@@ -117,9 +119,21 @@ def bench_c_native(subject, n_batch, n_steps, nthread):
     return n_batch * n_steps / (time.perf_counter() - t0)
 
 
+def cpu_model() -> str:
+    """The CPU's model name (lscpu's "Model name", from /proc/cpuinfo on Linux)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
 def machine():
     dev = jax.devices()[0]
-    return f"{platform.node()}: {os.cpu_count()} CPU cores, JAX {jax.__version__} on {jax.default_backend()} ({dev.device_kind})"
+    return (f"{platform.node()}: {os.cpu_count()} CPU cores ({cpu_model()}), mujoco {mujoco.__version__}, "
+            f"JAX {jax.__version__} on {jax.default_backend()} ({dev.device_kind})")
 
 
 def main():
