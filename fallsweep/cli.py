@@ -62,6 +62,10 @@ def _cmd_replay(args) -> int:
     r = rp.table_row
     print(f"row {args.row} (sample_id {int(r['sample_id'])}): {r['status']}, "
           f"{r['final.label']}, head peak {float(r['injury.head.peak_force_N']) / 1e3:.1f} kN")
+    from fallsweep.injury import interpret
+
+    for line in interpret(r):
+        print(f"  {line}")
     if rp.exact:
         print(f"replay reproduces the table row exactly ({len(rp.replayed_row)} columns)")
     else:
@@ -159,6 +163,14 @@ _BACKEND_HELP = ("mjx (JAX on MuJoCo MJX, CPU or GPU, float32) or native (MuJoCo
                  "all CPU cores, ~10x MJX on a CPU); default: the config's (mjx)")
 
 
+def _cmd_report(args) -> int:
+    from fallsweep.report import write_report
+
+    path = write_report(args.case, args.output, k=args.top, render=args.render)
+    print(f"wrote {path}")
+    return 0
+
+
 def main(argv=None) -> int:
     from fallsweep.config import keys_help
 
@@ -235,6 +247,16 @@ def main(argv=None) -> int:
     d.add_argument("--output-dir", default=None, help="results root (default: results)")
     d.add_argument("--no-pictures", action="store_true", help="only the table")
     d.set_defaults(fn=_cmd_demo)
+    rep = sub.add_parser("report", help="one self-contained HTML page (figures embedded) of an "
+                                        "inverse-search result folder, or a sweep folder")
+    rep.add_argument("case", help="folder written by `fallsweep inverse` (e.g. "
+                                  "results/platform_3m) or by `fallsweep run`")
+    rep.add_argument("-o", "--output", default=None, help="default: <case>/report.html")
+    rep.add_argument("--top", type=int, default=5, help="ranked candidates shown (default 5)")
+    rep.add_argument("--render", action="store_true",
+                     help="replay and render the best candidate's final posture (one replay: "
+                          "~10 s on the native backend, longer on MJX)")
+    rep.set_defaults(fn=_cmd_report)
     args = p.parse_args(argv)
     try:
         return args.fn(args)

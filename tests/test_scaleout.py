@@ -72,25 +72,27 @@ SHARDED = """
 import sys
 import jax
 from fallsweep.sweep import SweepInterrupted, run_sweep
-assert jax.device_count() == 4, jax.devices()
+assert jax.device_count() == 2, jax.devices()
 cfg, out = sys.argv[1], sys.argv[2]
 run_sweep(cfg, output_dir=out + "/one", progress=False, devices=1)
-run_sweep(cfg, output_dir=out + "/all", progress=False)            # default: all 4 devices
-try:                                                               # interrupted on 4 devices,
-    run_sweep(cfg, output_dir=out + "/mixed", progress=False, devices=4, stop_after_chunks=1)
+run_sweep(cfg, output_dir=out + "/all", progress=False)            # default: both devices
+try:                                                               # interrupted on 2 devices,
+    run_sweep(cfg, output_dir=out + "/mixed", progress=False, devices=2, stop_after_chunks=1)
 except SweepInterrupted:
     pass
-run_sweep(cfg, output_dir=out + "/mixed", progress=False, devices=2)  # resumed on 2
+run_sweep(cfg, output_dir=out + "/mixed", progress=False, devices=1)  # resumed on 1
 """
 
 
 def test_all_local_devices_give_the_single_device_table(config_path, local_table, tmp_path):
-    """4 host CPU devices (XLA_FLAGS=--xla_force_host_platform_device_count=4, set before JAX
-    starts, hence the subprocess): the sweep on all of them, the single-device sweep there
-    (devices=1), a run interrupted on 4 devices and resumed on 2, and the single-device sweep
-    of this process: four bit-identical tables."""
+    """2 host CPU devices (XLA_FLAGS=--xla_force_host_platform_device_count=2, set before JAX
+    starts, hence the subprocess): the sweep on both, the single-device sweep there
+    (devices=1), a run interrupted on 2 devices and resumed on 1, and the single-device sweep
+    of this process: four bit-identical tables.  (Two devices show what four would: chunks
+    are whole programs per device; every extra device costs one more compile of the chunk
+    program on CI's 2 cores.)"""
     env = dict(os.environ)
-    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
     proc = subprocess.run([sys.executable, "-c", SHARDED, str(config_path), str(tmp_path)],
                           env=env, cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-4000:]
@@ -98,8 +100,8 @@ def test_all_local_devices_give_the_single_device_table(config_path, local_table
               for k in ("one", "all", "mixed")}
     one, rec_one = tables["one"]
     every, rec_all = tables["all"]
-    assert rec_one["devices"] == ["cpu:0"] and len(rec_all["devices"]) == 4
-    assert len(_chunk_devices(tmp_path / "all" / "scale")) == 4      # every device ran a chunk
+    assert rec_one["devices"] == ["cpu:0"] and len(rec_all["devices"]) == 2
+    assert len(_chunk_devices(tmp_path / "all" / "scale")) == 2      # every device ran a chunk
     assert len(every) == 16 and every["sample_id"].tolist() == list(range(16))
     pd.testing.assert_frame_equal(every, one)
     pd.testing.assert_frame_equal(tables["mixed"][0], one)
