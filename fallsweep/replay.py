@@ -206,10 +206,15 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     if not isinstance(every, (int, np.integer)) or every < 1:
         raise ReplayError(f"every: expected an integer >= 1, got {every!r}")
     row = int(row)
-    backend = rec.get("backend")
-    if backend not in (None, "native") and backend != jax.default_backend():
-        raise ReplayError(f"{path}: simulated on backend {backend!r}, this process runs "
-                          f"{jax.default_backend()!r}; replay on the run's backend")
+    # the JAX platform the table was made on ("platform"; records before 2026-12-16 kept it
+    # under "backend", beside config.backend); the native backend runs the same on any host
+    platform = rec.get("platform")
+    if platform is None and rec.get("backend") not in (None, "mjx", "native"):
+        platform = rec.get("backend")
+    mjx_run = rec.get("config", {}).get("backend", "mjx") == "mjx"
+    if mjx_run and platform is not None and platform != jax.default_backend():
+        raise ReplayError(f"{path}: simulated with MJX on {platform!r}, this process runs "
+                          f"JAX on {jax.default_backend()!r}; replay on the run's platform")
     cfg = load_config(rec["config"])
     inverse = "inverse" in rec
     if inverse:

@@ -215,7 +215,8 @@ def _run_chunks(cfg, out_root, samples, sc, n_steps, devs, cluster, progress, st
     run_dir = out_root / cfg.name
     where = cluster.describe() if cluster is not None else {"devices": [str(d) for d in devs]}
     record = results_io.run_record(cfg, {
-        "backend": "native" if cfg.backend == "native" else jax.default_backend(),
+        "backend": cfg.backend,
+        "platform": "cpu" if cfg.backend == "native" else jax.default_backend(),
         "device": "cpu (MuJoCo C, all cores)" if cfg.backend == "native" else str(jax.devices()[0]),
         "n_steps": n_steps, "dt_s": cfg.simulation.dt_s, **where})
     store = results_io.ChunkStore(run_dir, cfg.hash(), record)

@@ -82,10 +82,14 @@ def test_bad_rows_and_backends_are_one_line_errors(ledge, tmp_path):
     with pytest.raises(ReplayError, match=r"^row: expected an integer in 0\.\.5"):
         replay(table, 6)
     df, rec = read_table(table)
-    rec["backend"] = "gpu"
-    other = write_table_atomic(df, tmp_path / "gpu.parquet", rec)
-    with pytest.raises(ReplayError, match="backend 'gpu'"):
-        replay(other, 0)
+    assert rec["backend"] == "mjx" and rec["platform"] == "cpu"
+    for key, value in (("platform", "gpu"), ("backend", "gpu")):   # record; pre-2026-12-16 one
+        old = {**rec, key: value}
+        if key == "backend":
+            old.pop("platform")
+        other = write_table_atomic(df, tmp_path / "gpu.parquet", old)
+        with pytest.raises(ReplayError, match="MJX on 'gpu'"):
+            replay(other, 0)
     with pytest.raises(ReplayError, match="no such results table"):
         replay(tmp_path / "missing.parquet", 0)
     with pytest.raises(ReplayError, match="no column"):
