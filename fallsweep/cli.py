@@ -98,7 +98,7 @@ def _cmd_plot(args) -> int:
 def _cmd_validate(args) -> int:
     from fallsweep.validation.suite import print_report, validate
 
-    rep = validate(full=args.full, output_dir=args.output_dir)
+    rep = validate(full=args.full, output_dir=args.output_dir, backend=args.backend)
     print_report(rep)
     print(f"written to {args.output_dir}/validation/")
     return 0
@@ -214,6 +214,7 @@ def main(argv=None) -> int:
                    help="16 falls per Table 6 scenario (default 4) and the time-step "
                         "convergence checks; tens of minutes on a laptop CPU")
     v.add_argument("--output-dir", default="results", help="writes <dir>/validation/")
+    v.add_argument("--backend", choices=("mjx", "native"), default=None, help=_BACKEND_HELP)
     v.set_defaults(fn=_cmd_validate)
     inv = sub.add_parser("inverse", help="search the falls that reproduce an observed final "
                                          "posture (a case file: [sweep] prior + [observation])")

@@ -46,7 +46,6 @@ import io
 import json
 import math
 import os
-import subprocess
 import tempfile
 from pathlib import Path
 from types import SimpleNamespace
@@ -54,6 +53,8 @@ from typing import Any, Mapping
 
 import numpy as np
 import pandas as pd
+
+from fallsweep.results import source_revision
 
 __all__ = ["write_report", "VALIDATION", "INVERSE_FILES", "SECTIONS", "SWEEP_SECTIONS",
            "mode_bootstrap", "fit_check", "FIT_LEVEL", "BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED"]
@@ -568,19 +569,12 @@ def _versions_rows(rec: Mapping) -> list:
     return [(k, v) for k, v in sorted((rec.get("versions") or {}).items())]
 
 
-def _git_commit() -> str:
-    here = Path(__file__).resolve().parent
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
-                              text=True, timeout=10)
-        if head.returncode != 0:
-            return "unknown (not a git checkout)"
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=here, capture_output=True, text=True, timeout=10)
-        flag = " (working tree has uncommitted changes)" if dirty.stdout.strip() else ""
-        return head.stdout.strip() + flag
-    except (OSError, subprocess.SubprocessError):
-        return "unknown (git not available)"
+def _describe_source(src) -> str:
+    """A run record's ``source`` (fallsweep.results.source_revision) as one line."""
+    if not src:
+        return "not recorded (run outside a git checkout, or before 2026-12-16)"
+    flag = " (working tree had uncommitted changes)" if src.get("dirty") else ""
+    return f"{src.get('commit')}{flag}"
 
 
 def _sha256(path: Path) -> str:
@@ -602,9 +596,8 @@ def _record_common(rec: Mapping, files) -> str:
             ("seeds", ", ".join(f"{k} {v}" for k, v in seeds.items())),
             ("steps per fall", rec.get("n_steps")), ("time step (s)", rec.get("dt_s")),
             ("wall time (s)", timing.get("wall_s")),
-            ("commit of the run", rec.get("commit") or rec.get("git_commit")
-             or "not recorded by the run record"),
-            ("commit of fallsweep that wrote this report", _git_commit())]
+            ("commit of the run", _describe_source(rec.get("source"))),
+            ("commit of fallsweep that wrote this report", _describe_source(source_revision()))]
     out = ["<h3>Run</h3>", _kv(rows, id_="run-table"),
            "<h3>Versions (from the run record)</h3>",
            _table(("package", "version"), _versions_rows(rec), id_="versions-table"),

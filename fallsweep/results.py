@@ -142,9 +142,30 @@ def run_record(config, extra: Mapping | None = None) -> dict:
                      "python": platform.python_version()},
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "hostname": socket.gethostname(),
+        "source": source_revision(),
     }
     rec.update(dict(extra or {}))
     return rec
+
+
+def source_revision() -> dict | None:
+    """The git commit of the fallsweep source that runs (``commit``, and ``dirty``: uncommitted
+    changes to tracked files), or None outside a git checkout (an installed wheel: then the
+    version in ``versions`` is what identifies it).  Read with ``git`` in a subprocess, never
+    fatal."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
+                                text=True, timeout=10)
+        if commit.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=here, capture_output=True, text=True, timeout=10)
+        return {"commit": commit.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
+    except (OSError, subprocess.SubprocessError):
+        return None
 
 
 class ChunkStore:

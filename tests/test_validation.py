@@ -1,5 +1,7 @@
-"""The validation suite runs (small version) and its outputs are sane and complete.  The full
-version (``fallsweep validate --full``) and its numbers are in bench/RESULTS.md."""
+"""The validation suite runs (small version, on the native backend: the MJX engine is held to
+the native one in tests/test_native.py and tests/test_engines.py) and its outputs are sane and
+complete.  The full version (``fallsweep validate --full``) and its numbers are in
+bench/RESULTS.md."""
 
 import json
 
@@ -13,7 +15,7 @@ from fallsweep.validation.suite import validate
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("v")
-    return validate(full=False, output_dir=out, n_samples=4), out
+    return validate(full=False, output_dir=out, n_samples=4, backend="native"), out
 
 
 def test_table6_is_complete_and_written(report):
@@ -32,7 +34,7 @@ def test_table6_is_complete_and_written(report):
 
 def test_scenarios_fall_the_way_they_are_set_up(report):
     rep, out = report
-    runs = out / "validation" / "runs"
+    runs = out / "validation" / "runs" / "native"
     label = {n: pd.read_parquet(runs / f"validation_s{n}" / "results.parquet")["final.label"] for n in range(1, 6)}
     assert (label[2] == "supine").all()                     # backward
     assert (label[4] == "prone").all()                      # forward

@@ -40,14 +40,16 @@ def head_drop() -> dict:
                 passed=bool(225 <= peak <= 275), head_mass_kg=h.mass_kg)
 
 
-def falls_from_height(n_samples=None, output_dir=None) -> pd.DataFrame:
+def falls_from_height(n_samples=None, output_dir=None, overrides=()) -> pd.DataFrame:
     from fallsweep.config import load_config
     from fallsweep.sweep import run_sweep
     from fallsweep.validation.table6 import CONFIG_DIR
 
     rows = []
     for name in ("height_gait_step", "height_unbalanced"):
-        ov = [] if n_samples is None else [f"n_samples={n_samples}", f"chunk_size={n_samples}"]
+        ov = list(overrides)
+        if n_samples is not None:
+            ov += [f"n_samples={n_samples}", f"chunk_size={n_samples}"]
         cfg = load_config(CONFIG_DIR / f"{name}.toml", ov)
         df = run_sweep(cfg, output_dir=output_dir, progress=False)
         h = cfg.environment.platform_height_m
@@ -67,7 +69,7 @@ def falls_from_height(n_samples=None, output_dir=None) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def convergence(output_dir=None) -> pd.DataFrame:
+def convergence(output_dir=None, overrides=()) -> pd.DataFrame:
     """Scenario 4 nominal fall at dt and dt/2; MJX vs MuJoCo C at dt (short horizon)."""
     from fallsweep.config import load_config
     from fallsweep.sweep import run_sweep
@@ -77,6 +79,8 @@ def convergence(output_dir=None) -> pd.DataFrame:
     base = ["plan=grid", "space.pitch_deg=2.0", "space.wy_radps=0.8", "chunk_size=1",
             f"space.ground_stiffness_scale={TABLE6_GROUND_STIFFNESS_SCALE}"]
     ref = None
+    mjx_vs_c = list(base)
+    base = base + list(overrides)
     for dt in (5e-4, 2.5e-4):
         cfg = load_config(config_path(4), base + [f"simulation.dt_s={dt}", f"name=conv_dt_{dt:g}"])
         df = run_sweep(cfg, output_dir=output_dir, progress=False).iloc[0]
@@ -90,7 +94,7 @@ def convergence(output_dir=None) -> pd.DataFrame:
             row["head_peak_change_pct"] = 100 * (row["head_peak_kN"] / ref[0]["head_peak_kN"] - 1)
             row["max_final_position_change_m"] = float(np.abs(pos - ref[1]).max())
         rows.append(row)
-    rows.append(engines_agreement(base))
+    rows.append(engines_agreement(mjx_vs_c))
     return pd.DataFrame(rows)
 
 
@@ -148,24 +152,29 @@ def plot_table6(summary: pd.DataFrame, path: Path) -> None:
     plt.close(fig)
 
 
-def validate(full: bool = False, output_dir="results", n_samples=None) -> dict:
+def validate(full: bool = False, output_dir="results", n_samples=None,
+             backend: str | None = None) -> dict:
+    """The validation suite into ``<output_dir>/validation/``; its sweeps run on ``backend``
+    ("mjx" or "native"; None: the scenario files', mjx) under ``validation/runs/<backend>/``
+    (one run folder per backend, so that switching never meets a refused resume)."""
     out = Path(output_dir) / "validation"
     out.mkdir(parents=True, exist_ok=True)
-    runs = out / "runs"
+    runs = out / "runs" / (backend or "mjx")
+    bk = [f"backend={backend}"] if backend else []
     n = n_samples if n_samples is not None else (16 if full else 4)
-    summary, _ = run_table6(n_samples=n, output_dir=runs,
-                            overrides=[f"space.ground_stiffness_scale={TABLE6_GROUND_STIFFNESS_SCALE}"])
+    summary, _ = run_table6(n_samples=n, output_dir=runs, overrides=bk + [
+        f"space.ground_stiffness_scale={TABLE6_GROUND_STIFFNESS_SCALE}"])
     summary.to_csv(out / "table6.csv", index=False)
     plot_table6(summary, out / "table6.png")
     drop = head_drop()
     (out / "head_drop.json").write_text(json.dumps(drop, indent=2))
-    height = falls_from_height(n_samples=n, output_dir=runs)
+    height = falls_from_height(n_samples=n, output_dir=runs, overrides=bk)
     height.to_csv(out / "height.csv", index=False)
     report = dict(table6=summary, mae_pct=mean_abs_error_pct(summary),
                   worst_pct=float(np.max(np.abs(summary["fallsweep_error_pct"]))),
                   head_drop=drop, height=height)
     if full:
-        conv = convergence(output_dir=runs)
+        conv = convergence(output_dir=runs, overrides=bk)
         conv.to_csv(out / "convergence.csv", index=False)
         report["convergence"] = conv
     return report
