@@ -144,3 +144,47 @@ def test_sweep_plots_hold_data(ledge, tmp_path):
     assert main(["plot", str(table), "--output-dir", str(tmp_path)]) == 0
     for name in ("distributions", "ground_plan"):
         assert content_fraction(tmp_path / f"{name}.png") > 0.03
+
+
+def test_pictures_are_not_washed_out_and_carry_scale_start_and_edge(replayed):
+    """The top view is not glare (before the lighting fix 44 % of its pixels were saturated
+    white, mean 225); orthographic views put the start disc and the platform edge where their
+    metric extent says; perspective views carry the 1 m scale bar; the final posture has axes
+    in metres with the start and the edge."""
+    import matplotlib.pyplot as plt
+
+    from fallsweep import render
+    rp = replayed
+    m = render.scene_model(rp)
+    last = [len(rp.traj["qpos"]) - 1]
+    w, h = 320, 240
+    for kw in ({"follow": True}, {"orthographic": True}):
+        img = render.render_frames(rp, last, "top", w, h, model=m, **kw)[0]
+        saturated = float(np.mean(img.min(axis=2) >= 250))
+        assert saturated < 0.05 and img.mean() < 200, (kw, saturated, img.mean())
+    top = render.render_frames(rp, last, "top", w, h, model=m, orthographic=True)[0]
+    bare = render.render_frames(rp, last, "top", w, h, model=m, orthographic=True,
+                                markers=False)[0]
+    _, _, (x0, x1, y0, y1) = render.orthographic_frame(rp, last, "top", w, h)
+
+    def near(a, x, y, r):
+        i, j = int((y1 - y) / (y1 - y0) * h), int((x - x0) / (x1 - x0) * w)
+        return a[max(0, i - r): i + r + 1, max(0, j - r): j + r + 1].reshape(-1, 3).astype(int)
+
+    yellow = lambda p: (p[:, 0] > 200) & (p[:, 1] > 180) & (p[:, 2] < 110)
+    red = lambda p: (p[:, 0] > 180) & (p[:, 1] < 90) & (p[:, 2] < 90)
+    assert yellow(near(top, 0.0, 0.0, 1)).all() and not yellow(near(bare, 0.0, 0.0, 1)).any()
+    edge = render.environment_of(rp).platform_edge_x_m
+    yc = float(np.mean(rp.traj["xipos"][last[0], :, 1]))
+    assert red(near(top, edge, yc, 2)).any() and not red(near(bare, edge, yc, 2)).any()
+    side = render.render_frames(rp, last, "side", w, h, model=m)[0]
+    side_bare = render.render_frames(rp, last, "side", w, h, model=m, markers=False)[0]
+    bar = lambda p: (p[:, 0] > 180) & (p[:, 1] > 140) & (p[:, 2] < 90)
+    n_yellow = lambda a: int(bar(a.reshape(-1, 3).astype(int)).sum())
+    assert n_yellow(side) > n_yellow(side_bare) + 20          # the scale bar's segments
+    fig = render.final_posture_figure(rp, w, h)
+    for ax, v in zip(fig.axes, ("z", "y")):
+        assert (ax.get_xlabel(), ax.get_ylabel()) == ("x (m)", f"{v} (m)")
+        labels = ax.get_legend_handles_labels()[1]
+        assert "start" in labels and any(lab.startswith("platform edge") for lab in labels)
+    plt.close(fig)
