@@ -7,8 +7,9 @@
 * MuJoCo's offscreen OpenGL: on a Linux machine without a screen (no DISPLAY / WAYLAND_DISPLAY)
   ``MUJOCO_GL=egl`` unless the user chose one (MuJoCo reads it when first imported).
 * MJX's import prints "Failed to import warp" (and mujoco_warp) to stdout when the optional
-  NVIDIA Warp back end is absent, which it always is for fallsweep: MJX is imported here once
-  with those two lines dropped (anything else it prints goes through).
+  NVIDIA Warp back end is absent, which it always is for fallsweep: MJX's warp module is loaded
+  with those two lines dropped (anything else it prints goes through), by a meta-path
+  finder that acts only when MJX is first imported.
 * JAX's persistent compilation cache (``FALLSWEEP_CACHE_DIR``, default ``~/.cache/fallsweep/jax``)
   so that a second process does not pay the 10-45 s MJX compile again.
 """
@@ -52,21 +53,49 @@ def configure() -> None:
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 
-def _import_mjx_quietly() -> None:
-    import contextlib
-    import io
+class _QuietWarpFinder:
+    """Meta-path finder for ``mujoco.mjx.warp`` only: loads it with the real loader, its two
+    "Failed to import (mujoco_)warp" lines dropped from stdout (anything else it prints goes
+    through).  Lazy: nothing is imported until MJX itself is."""
 
-    if "mujoco.mjx" in sys.modules:
-        return
-    buf = io.StringIO()
-    try:
-        with contextlib.redirect_stdout(buf):
-            import mujoco.mjx  # noqa: F401
-    finally:
-        for line in buf.getvalue().splitlines():
-            if not line.startswith(("Failed to import warp", "Failed to import mujoco_warp")):
-                print(line)
+    _NAME = "mujoco.mjx.warp"
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname != self._NAME:
+            return None
+        import importlib.machinery
+
+        spec = importlib.machinery.PathFinder.find_spec(fullname, path)
+        if spec is None or spec.loader is None:
+            return None
+        real = spec.loader
+
+        class _Loader:
+            def create_module(self, spec):
+                return real.create_module(spec)
+
+            def exec_module(self, module):
+                import contextlib
+                import io
+
+                buf = io.StringIO()
+                try:
+                    with contextlib.redirect_stdout(buf):
+                        real.exec_module(module)
+                finally:
+                    for line in buf.getvalue().splitlines():
+                        if not line.startswith(("Failed to import warp",
+                                                "Failed to import mujoco_warp")):
+                            print(line)
+
+        spec.loader = _Loader()
+        return spec
+
+
+def _quiet_mjx_warp_import() -> None:
+    if not any(isinstance(f, _QuietWarpFinder) for f in sys.meta_path):
+        sys.meta_path.insert(0, _QuietWarpFinder())
 
 
 configure()
-_import_mjx_quietly()
+_quiet_mjx_warp_import()
