@@ -111,12 +111,16 @@ def c_native_setup(subject, n_batch, nthread):
     return m, datas, state
 
 
-def bench_c_native(subject, n_batch, n_steps, nthread):
+def bench_c_native(subject, n_batch, n_steps, nthread, repeats=1):
+    """Best of ``repeats`` calls (the same initial states each time, as for MJX)."""
     from mujoco import rollout
     m, datas, state = c_native_setup(subject, n_batch, nthread)
-    t0 = time.perf_counter()
-    rollout.rollout(m, datas, state, nstep=n_steps)
-    return n_batch * n_steps / (time.perf_counter() - t0)
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        rollout.rollout(m, datas, state, nstep=n_steps)
+        times.append(time.perf_counter() - t0)
+    return n_batch * n_steps / min(times)
 
 
 def cpu_model() -> str:
@@ -149,10 +153,17 @@ def main():
     sc = Scenario(subject, Environment(), 5e-4)
     mx = mjx.put_model(sc.model.mj_model)
     n_steps = int(round(args.duration / sc.model.dt))
-    rows = [bench_mjx(sc, mx, int(b), n_steps, args.repeats) for b in args.batches.split(",")]
+    # baselines first, each figure printed as it comes (a run cut short still has them)
     c_same = bench_c_same_laws(sc, args.c_steps)
+    print(f"C-same-laws: {c_same:,.0f} steps/s", flush=True)
     ncpu = os.cpu_count() or 1
-    c_native = bench_c_native(subject, max(4 * ncpu, 16), n_steps, ncpu)
+    n_c = max(4 * ncpu, 16)
+    c_native = bench_c_native(subject, n_c, n_steps, ncpu, args.repeats)
+    print(f"C-native: {c_native:,.0f} steps/s ({ncpu} threads, {n_c} falls)", flush=True)
+    rows = []
+    for b in args.batches.split(","):
+        rows.append(bench_mjx(sc, mx, int(b), n_steps, args.repeats))
+        print(rows[-1], f"x_C_native {rows[-1]['steps_per_s'] / c_native:.3g}", flush=True)
     df = pd.DataFrame(rows)
     df["x_C_same_laws"] = df["steps_per_s"] / c_same
     df["x_C_native_all_cores"] = df["steps_per_s"] / c_native
@@ -162,7 +173,8 @@ def main():
             f"- model: 32 DoF, 15 ellipsoids, seed Table 5 self-contacts + floor, all reductions on; "
             f"dt 0.5 ms, {n_steps} steps per fall, float32\n"
             f"- baseline C-same-laws (MuJoCo C + the same jitted laws, 1 thread): {c_same:,.0f} steps/s\n"
-            f"- baseline C-native (mujoco.rollout, native contacts/limits, {ncpu} threads): {c_native:,.0f} steps/s\n\n"
+            f"- baseline C-native (mujoco.rollout, native contacts/limits, {ncpu} threads, {n_c} falls, "
+            f"best of {max(1, args.repeats)}): {c_native:,.0f} steps/s\n\n"
             f"```\n{df.to_string(index=False, float_format=lambda v: f'{v:.4g}')}\n```\n")
     print(text)
     if not args.no_write:
