@@ -19,20 +19,10 @@ def _cmd_export(args) -> int:
     return 0
 
 
-def print_table(df, path) -> None:
-    """The first rows of a results table, its status counts and where it is."""
-    import pandas as pd
-
-    show = ["sample_id", "status", "final.label", "impact.first_segment", "injury.head.peak_force_N",
-            "injury.hic15", "injury.bric", "landing.pelvis.distance_m"]
-    with pd.option_context("display.width", 160, "display.max_columns", 20):
-        print(df[show].head(10).to_string(index=False))
-    counts = df["status"].value_counts().to_dict()
-    print(f"{len(df)} falls, status {counts}; table: {path}")
-
-
 def _cmd_run(args) -> int:
     from pathlib import Path
+
+    from fallsweep import results as results_io
 
     from fallsweep.config import load_config
     from fallsweep.sweep import run_sweep
@@ -41,7 +31,7 @@ def _cmd_run(args) -> int:
     df = run_sweep(cfg, output_dir=args.output_dir, progress=not args.quiet,
                    devices=args.devices, ray_address=args.ray)
     out = Path(args.output_dir or cfg.output_dir) / cfg.name / "results.parquet"
-    print_table(df, out)
+    print(results_io.table_summary(df, out))
     return 0
 
 

@@ -57,6 +57,7 @@ def run_demo(overrides=(), output_dir: str | None = None, pictures: bool = True)
     """Run the demo sweep (``overrides``: dotted ``KEY=VALUE`` strings on DEMO_CONFIG), print
     its summary and write its pictures; returns {"table": path, "frame": DataFrame,
     "files": {name: path}, "wall_s": seconds}."""
+    from fallsweep import results as results_io
     from fallsweep.config import load_config
     from fallsweep.sweep import run_sweep
 
@@ -69,9 +70,7 @@ def run_demo(overrides=(), output_dir: str | None = None, pictures: bool = True)
           f"backend {cfg.backend}, into {root / cfg.name}/")
     df = run_sweep(cfg, output_dir=str(root), progress=True)
     table = root / cfg.name / "results.parquet"
-    from fallsweep.cli import print_table
-
-    print_table(df, table)
+    print(results_io.table_summary(df, table))
     print("what the statuses mean:")
     for line in status_lines(df["status"].value_counts().to_dict()):
         print(line)

@@ -36,7 +36,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 __all__ = ["METADATA_KEY", "ResultsError", "write_table_atomic", "read_table",
-           "write_json_atomic", "run_record", "ChunkStore"]
+           "write_json_atomic", "run_record", "source_revision", "table_summary", "ChunkStore"]
 
 #: Schema-metadata key of the run record in every Parquet file fallsweep writes.
 METADATA_KEY = b"fallsweep"
@@ -146,6 +146,21 @@ def run_record(config, extra: Mapping | None = None) -> dict:
     }
     rec.update(dict(extra or {}))
     return rec
+
+
+#: the columns ``table_summary`` shows of each fall
+SUMMARY_COLUMNS = ("sample_id", "status", "final.label", "impact.first_segment",
+                   "injury.head.peak_force_N", "injury.hic15", "injury.bric",
+                   "landing.pelvis.distance_m")
+
+
+def table_summary(df: pd.DataFrame, path, rows: int = 10) -> str:
+    """The first ``rows`` rows of a results table (SUMMARY_COLUMNS), its status counts and
+    where it is, as printable text (``fallsweep run``, the demo)."""
+    with pd.option_context("display.width", 160, "display.max_columns", 20):
+        head = df[list(SUMMARY_COLUMNS)].head(rows).to_string(index=False)
+    counts = df["status"].value_counts().to_dict()
+    return f"{head}\n{len(df)} falls, status {counts}; table: {path}"
 
 
 def source_revision() -> dict | None:
