@@ -4,11 +4,15 @@
   exactly -> max |qpos| difference over 0.2 s below QPOS_TOL_C;
 * against the float32 MJX rollout over 1.5 s: head peak force within 5 %, final segment
   positions within 0.03 m, the same status (test_native_matches_mjx_float32);
-* lanes of different statures in one batch, block size, and the missing-compiler error.
+* lanes of different statures in one batch, block size, and the missing-compiler error;
+* the buffer layouts shared with the C code are Python's tables, checked against the compiled
+  library; the build cache is a user cache directory, keyed by source and compiler, atomic.
+(The forces, law by law: tests/test_native_forces.py.)
 """
 
 import os
 import pickle
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -274,3 +278,108 @@ def test_native_sweep_table_and_its_replay_are_exact(tmp_path):
     assert rp.exact, rp.mismatches
     assert np.float32(rp.traj["qpos"][-1][0]) == df.iloc[4]["final.root.x_m"]
     assert rp.traj["time_s"][-1] == pytest.approx(0.6, abs=1e-9)
+
+
+def _lane_spec(model):
+    return native._lane_spec(_inputs(model, model.standing_qpos(), np.zeros(32)))
+
+
+def test_layouts_are_pythons_and_checked_against_the_compiled_library(floor_model, monkeypatch):
+    """fs_static, fs_lane and the record are laid out by native.py's tables alone (the C source
+    defines none of them), the compiled library reports the same offsets, and check_layout
+    names the field where Python and C disagree."""
+    src = native_lib.SOURCE.read_text()
+    assert not re.search(r"#define\s+(G|NH|NVMAX|NPMAX|R_\w+|FS_MAX_\w+)\b", src)
+    assert not re.search(r"}\s*fs_(static|lane)\s*;", src)
+    spec = _lane_spec(floor_model)
+    lib = native.library(spec)                       # checks the layouts
+    assert native.compiled_layout(lib) == native.expected_layout(spec)
+    assert native.compiled_layout(lib)["record"][-1] == native.RECORD_SIZE
+    # Python's side changed after the build: the check fails and says where
+    swapped = dict(native.RECORD)
+    swapped["env_depth"], swapped["floor_depth"] = swapped["floor_depth"], swapped["env_depth"]
+    monkeypatch.setattr(native, "RECORD", swapped)
+    with pytest.raises(RuntimeError, match="layout of record .*env_depth"):
+        native.check_layout(lib, spec)
+    monkeypatch.undo()
+    short = tuple((n, 1 if n == "env_mask" else k) for n, k in spec)
+    with pytest.raises(RuntimeError, match="layout of fs_lane"):
+        native.check_layout(lib, short)
+    moved = tuple(f for f in native._STATIC_SPEC if f[0] != "dt") + (("dt", "double", None),)
+    monkeypatch.setattr(native, "_STATIC_SPEC", moved)
+    native._static_ctype.cache_clear()
+    try:
+        with pytest.raises(RuntimeError, match="layout of fs_static"):
+            native.check_layout(lib, spec)
+    finally:
+        monkeypatch.undo()
+        native._static_ctype.cache_clear()
+    native.check_layout(lib, spec)
+
+
+def test_native_cache_is_a_user_cache_directory(monkeypatch, tmp_path):
+    monkeypatch.setenv("FALLSWEEP_CACHE_DIR", str(tmp_path / "fs"))
+    assert native_lib.cache_dir() == tmp_path / "fs" / "native"
+    monkeypatch.delenv("FALLSWEEP_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert native_lib.cache_dir() == tmp_path / "xdg" / "fallsweep" / "native"
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/is/ignored")     # XDG base directory spec
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert native_lib.cache_dir() == tmp_path / "home" / ".cache" / "fallsweep" / "native"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    assert native_lib.cache_dir() == tmp_path / "home" / ".cache" / "fallsweep" / "native"
+    checkout = Path(native_lib.__file__).resolve().parents[2]
+    assert checkout not in native_lib.cache_dir().parents
+
+
+def _fake_compilers(tmp_path):
+    """Two executables that print different --version lines (never run as compilers)."""
+    ccs = []
+    for i in (1, 2):
+        cc = tmp_path / f"cc{i}"
+        cc.write_text(f"#!/bin/sh\necho fake-cc {i}\n")
+        cc.chmod(0o755)
+        ccs.append(str(cc))
+    return ccs
+
+
+def test_native_cache_is_keyed_by_source_and_compiler(tmp_path):
+    cc1, cc2 = _fake_compilers(tmp_path)
+    src = native_lib.SOURCE.read_text()
+    a = native_lib.library_path(src, "3.3.0", cc1)
+    assert native_lib.library_path(src, "3.3.0", cc1) == a
+    assert native_lib.library_path(src + "\n", "3.3.0", cc1) != a        # source changed
+    assert native_lib.library_path(src, "3.3.1", cc1) != a                # mujoco changed
+    assert native_lib.library_path(src, "3.3.0", cc2) != a                # compiler changed
+
+
+def test_native_build_is_atomic_and_reused(monkeypatch, tmp_path):
+    """The library is compiled under a temporary name in the cache directory and renamed into
+    place; a second build of the same source compiles nothing; without a compiler the cached
+    build is used, and a changed source then fails with the no-compiler error."""
+    monkeypatch.setenv("FALLSWEEP_CACHE_DIR", str(tmp_path / "cache"))
+    cc1, _ = _fake_compilers(tmp_path)
+    monkeypatch.setenv("CC", cc1)
+    real_run = subprocess.run
+    calls = []
+
+    def fake_run(cmd, **kw):
+        if cmd[-1] == "--version":
+            return real_run(cmd, **kw)
+        out = Path(cmd[cmd.index("-o") + 1])
+        calls.append(out)
+        assert out.parent.parent == native_lib.cache_dir() and out.parent.name.startswith(".")
+        assert not (native_lib.cache_dir() / out.name).exists()    # the target: not yet
+        out.write_bytes(b"built")
+        return subprocess.CompletedProcess(cmd, 0, "", "")
+
+    monkeypatch.setattr(native_lib.subprocess, "run", fake_run)
+    path = native_lib.build("/* header */")
+    assert path.read_bytes() == b"built" and len(calls) == 1
+    assert [p.name for p in native_lib.cache_dir().iterdir()] == [path.name]   # no leftovers
+    assert native_lib.build("/* header */") == path and len(calls) == 1
+    monkeypatch.delenv("CC")
+    monkeypatch.setattr(native_lib.shutil, "which", lambda name: None)
+    assert native_lib.build("/* header */") == path
+    with pytest.raises(native_lib.NativeBuildError, match="no C compiler"):
+        native_lib.build("/* another header */")

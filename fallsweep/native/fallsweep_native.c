@@ -7,41 +7,37 @@
  *   mj_fwdAcceleration -> (M + dt diag(damping) + dt C + dt^2 K) a = qfrc_smooth - dt K v ->
  *   v += dt a, mj_integratePos, time += dt.
  * The laws are ports of fallsweep/physics/passive.py and contact.py; comments name the Python
- * function each block mirrors.  Every table (law coefficients, index maps) and every per-fall
- * parameter comes from Python (fallsweep.physics.native): the struct layouts below are generated
- * from the Python field lists at build time.
+ * function each block mirrors (tests/test_native_forces.py compares them function by function).
+ * Every table (law coefficients, index maps) and every per-fall parameter comes from Python
+ * (fallsweep.physics.native).  So do the layouts of every buffer shared with Python: the
+ * limits (G, NH, NVMAX, NPMAX, FS_MAX_*), the structs fs_static and fs_lane and the record
+ * offsets R_* are generated from the Python tables (native.header_source) and spliced in at
+ * @STRUCTS@ below; fs_layout reports them as compiled, and native.check_layout compares.
  */
 #include <math.h>
 #include <pthread.h>
+#include <stddef.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include <mujoco/mujoco.h>
 
-#define G 15          /* segments (one ellipsoid geom each) */
-#define NH 26         /* hinge DoFs */
-#define NVMAX 64
-#define NPMAX 32      /* self-contact pairs */
-#define NDIRMAX 128
-#define NCMAX (4 * G + NPMAX)
-
 /*@STRUCTS@*/
 
-/* per-step record written for the reductions (float32), in this order */
-#define R_T 0
-#define R_ENV_FORCE 1
-#define R_ENV_DEPTH (R_ENV_FORCE + G)
-#define R_FLOOR_DEPTH (R_ENV_DEPTH + G)
-#define R_SELF_FORCE (R_FLOOR_DEPTH + G)
-#define R_COM_POS (R_SELF_FORCE + G)
-#define R_COM_VEL (R_COM_POS + 3 * G)
-#define R_ANG_VEL (R_COM_VEL + 3 * G)
-#define R_HEAD_XMAT (R_ANG_VEL + 3 * G)
-#define R_SIZE (R_HEAD_XMAT + 9)
+#define NDIRMAX 128                /* directions of the y-invariant contact sets */
+#define NCMAX (4 * G + NPMAX)      /* linearised contacts: 4 environment kinds, the pairs */
 
-int fs_record_size(void) { return R_SIZE; }
-int fs_static_size(void) { return (int)sizeof(fs_static); }
-int fs_lane_size(void) { return (int)sizeof(fs_lane); }
+/* The layouts of the generated header as this compiler made them: which = 0 fs_static, 1
+ * fs_lane (byte offsets of the fields, then sizeof), 2 the record (float offsets of the fields,
+ * then R_SIZE).  Copies up to n of them to out (may be NULL) and returns how many there are. */
+int fs_layout(int which, int* out, int n) {
+  const int* src = which == 0 ? fs_static_layout : which == 1 ? fs_lane_layout : which == 2 ? fs_record_layout : NULL;
+  int len = which == 0 ? (int)(sizeof(fs_static_layout) / sizeof(int))
+          : which == 1 ? (int)(sizeof(fs_lane_layout) / sizeof(int))
+          : which == 2 ? (int)(sizeof(fs_record_layout) / sizeof(int)) : 0;
+  for (int i = 0; out && i < len && i < n; i++) out[i] = src[i];
+  return len;
+}
 
 static inline double clip(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
 static inline double dmax(double a, double b) { return a > b ? a : b; }
@@ -66,21 +62,21 @@ static void nonlinear_comp(const fs_static* S, const double* qc, double* out) {
         double lin = 0.0;
         int first = 1;
         for (int k = 0; k < S->n_vars[i]; k++) {
-          double b = S->term_b[(i * 3 + j) * 3 + k];
+          double b = S->term_b[i][j][k];
           if (b == 0.0) continue;
-          int v = S->var_idx[i * 3 + k];
-          double x = S->var_deg[i * 3 + k] ? qd[v] : qc[v];
+          int v = S->var_idx[i][k];
+          double x = S->var_deg[i][k] ? qd[v] : qc[v];
           lin = first ? b * x : lin + b * x;
           first = 0;
         }
         double e = expm1(clip(lin, -S->exp_arg_max, S->exp_arg_max));
-        acc = acc + (S->term_sign[i * 3 + j] * S->term_expa[i * 3 + j]) * e;
+        acc = acc + (S->term_sign[i][j] * S->term_expa[i][j]) * e;
       }
       out[i] = acc;
     } else if (kind == 2) {                  /* _poly_law, compensated (Horner on p1..pn) */
-      double t = qc[S->var_idx[i * 3]];
+      double t = qc[S->var_idx[i][0]];
       double acc = 0.0 * t;
-      for (int n = S->n_poly[i] - 1; n >= 1; n--) acc = acc * t + S->poly[i * 8 + n];
+      for (int n = S->n_poly[i] - 1; n >= 1; n--) acc = acc * t + S->poly[i][n];
       out[i] = acc * t;
     } else {
       out[i] = 0.0;
@@ -264,8 +260,6 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
   }
   memset(o, 0, sizeof(*o));
   L->nlin = 0;
-  const double env_mask_default = 1.0;
-  (void)env_mask_default;
 
   /* environment contact kinds: 0 floor, 1 wall, 2 platform, 3 railing (the order of `lin`) */
   static const double nz[3] = {0.0, 0.0, 1.0}, nw[3] = {-1.0, 0.0, 0.0};
@@ -355,7 +349,7 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
     }
   }
   for (int pidx = 0; pidx < S->npair; pidx++) {
-    int i = S->pairs[2 * pidx], j = S->pairs[2 * pidx + 1];
+    int i = S->pairs[pidx][0], j = S->pairs[pidx][1];
     double pi[3], pj[3], delta[3], n[3], xc[3];
     closest_segment_points(e0[i], e1[i], e0[j], e1[j], pi, pj);
     for (int k = 0; k < 3; k++) delta[k] = pi[k] - pj[k];
@@ -517,8 +511,8 @@ static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* 
     double r[3] = {L.lp[l][0] - root[0], L.lp[l][1] - root[1], L.lp[l][2] - root[2]};
     double jn[NVMAX];
     int idx[NVMAX], nnz = 0;
-    const double* ma = S->dof_mask + L.la[l] * NVMAX;
-    const double* mb = L.lb[l] >= 0 ? S->dof_mask + L.lb[l] * NVMAX : NULL;
+    const double* ma = S->dof_mask[L.la[l]];
+    const double* mb = L.lb[l] >= 0 ? S->dof_mask[L.lb[l]] : NULL;
     for (int v = 0; v < nv; v++) {
       double w = ma[v] - (mb ? mb[v] : 0.0);
       if (w == 0.0) continue;

@@ -24,6 +24,11 @@ F_t = -v_t min(mu F_n / sqrt(|v_t|^2 + v_eps^2), DAMPING_CAP m / dt), m the (red
 pair (the cap keeps the explicit friction stable; docs/decisions.md C4).  The normal force's
 local stiffness dF/dg and damping are returned too (``lin_*``): the engine integrates them
 linearly implicitly (fallsweep.physics.dynamics), so Eq. (1) needs no stability cap.
+
+C twin (native backend, fallsweep/native/fallsweep_native.c): ``contact_evaluate`` mirrors
+:func:`evaluate`; ``normal_force``, ``normal_slopes``, ``friction_force``, ``adams_step``,
+``support_below``, ``min_depth_y_invariant``, ``closest_segment_points`` mirror the functions of
+the same names (the last three ``_``-prefixed here); tests/test_native_forces.py.
 """
 
 from __future__ import annotations

@@ -21,6 +21,10 @@ MuJoCo's ``dof_damping``, integrated implicitly by the Euler integrator of both 
 ``mjx_step`` splits ``mjx.step`` so the forces are computed from the positions and velocities of
 the same step (no one-step lag): fwd_position -> fwd_velocity -> forces -> fwd_acceleration ->
 Euler.  fallsweep.physics.reference_c does the same with MuJoCo C.
+
+C twin (native backend, fallsweep/native/fallsweep_native.c): ``applied_forces`` mirrors
+:func:`applied_forces` (the contact Jacobians of ``_contact_jacobians`` inlined), ``lane_step``
+mirrors :func:`mjx_step`; tests/test_native_forces.py.
 """
 
 from __future__ import annotations

@@ -15,12 +15,18 @@ dynamics.applied_forces, ported to C) -> mj_fwdAcceleration -> the linearly impl
   that ``reductions.update`` consumes (pre-step state, as in ``batch.rollout``); a jitted JAX
   function folds each block into the carry (the same ``reductions.update``, float32 as on the
   MJX path), and ``reductions.finalize`` makes the results.
+* Layouts: every buffer shared with C (fs_static, fs_lane, the per-step record) and the limits
+  that size the C arrays are defined here once (``_STATIC_SPEC``, ``_lane_spec``,
+  ``RECORD_FIELDS``); ``header_source`` generates the C header from them, and ``check_layout``
+  compares them with the offsets the compiled library reports (``fs_layout``) when it is used.
 
-Agreement (tests/test_native.py, bench/cpu_backend.py): against reference_c.CStepper (MuJoCo C
-+ the JAX laws, float64) max |qpos| difference 1e-12 over 0.2 s of contacts, push and drive
-(tested < 1e-8); against MJX run in float64 (jax x64) head peaks to 5e-8 and final positions to
-1e-7 m over 1.5 s falls.  Against the float32 MJX path single falls separate after impacts
-(float32 rounding, chaotic contacts); distributions agree.
+Agreement: function by function (tests/test_native_forces.py) the forces, K and C equal
+dynamics.applied_forces run in float64 to 1e-12 relative.  Stepping (tests/test_native.py,
+bench/cpu_backend.py): against reference_c.CStepper (MuJoCo C + the JAX laws, float64) max
+|qpos| difference 1e-12 over 0.2 s of contacts, push and drive (tested < 1e-8); against MJX
+run in float64 (jax x64) head peaks to 5e-8 and final positions to 1e-7 m over 1.5 s falls.
+Against the float32 MJX path single falls separate after impacts (float32 rounding, chaotic
+contacts); distributions agree.
 
 Threads: ``threads`` (default: all cores of the process's affinity) pthreads take lanes in turn;
 each lane advances a whole block before the next is taken.  Speed (bench/RESULTS.md): about
@@ -48,13 +54,22 @@ from fallsweep.physics import passive
 from fallsweep.physics import reductions as red
 from fallsweep.physics.dynamics import N_HINGE, Static
 
-NVMAX = 64      # fallsweep_native.c
-NPMAX = 32
-G = 15
+#: Limits the C arrays are sized by (generated into the C header, with the layouts below).
+G = 15          #: segments (one ellipsoid geom each)
+NVMAX = 64      #: DoFs
+NPMAX = 32      #: self-contact pairs
+MAX_TERMS = 3   #: exponential terms of one joint law (passive.*_TERMS)
+MAX_VARS = 3    #: angles one joint law reads
+MAX_POLY = 8    #: polynomial coefficients of one joint law (passive.SHOULDER_ABDUCTION_POLY)
 BODY_FIELDS = ("body_pos", "body_ipos", "body_mass", "body_inertia", "geom_pos", "geom_size")
 
 
 # ------------------------------------------------------------------------------- layouts
+#
+# Every buffer Python and C share is laid out here, once: the tables below generate the C
+# header spliced into fallsweep_native.c (limits, the structs fs_static and fs_lane, the
+# record offsets R_*), and ``check_layout`` compares them with the layout the compiler made
+# (``fs_layout``) when the library is loaded.
 
 def _flat_fields(nt, prefix=""):
     """(name, value) of the leaves of nested NamedTuples, names joined by '_'."""
@@ -66,7 +81,8 @@ def _flat_fields(nt, prefix=""):
 
 
 def _lane_spec(inputs):
-    """[(name, size or None for a scalar)] of the per-fall parameter struct ``fs_lane``."""
+    """[(name, size or None for a scalar)] of the per-fall parameter struct ``fs_lane``
+    (doubles, in the order of PhysicsParams then Controls; ``pack_lanes`` fills it)."""
     spec = []
     for tree in (inputs.params, inputs.ctrl):
         for name, v in _flat_fields(tree):
@@ -76,17 +92,18 @@ def _lane_spec(inputs):
 
 
 _STATIC_SPEC = (
-    # (name, C type, count or None)
+    # (name, C type, shape or None for a scalar)
     ("nv", "int", None), ("nq", "int", None), ("nbody", "int", None), ("npair", "int", None),
     ("head", "int", None), ("n_plat_dirs", "int", None), ("n_rail_dirs", "int", None),
-    ("geom_ids", "int", G), ("body_ids", "int", G), ("pairs", "int", 2 * NPMAX),
-    ("law_kind", "int", N_HINGE), ("n_terms", "int", N_HINGE), ("n_vars", "int", N_HINGE),
-    ("var_idx", "int", 3 * N_HINGE), ("var_deg", "int", 3 * N_HINGE),
-    ("is_linear", "int", N_HINGE), ("n_poly", "int", N_HINGE),
-    ("dt", "double", None), ("dof_mask", "double", G * NVMAX),
-    ("term_sign", "double", 3 * N_HINGE), ("term_expa", "double", 3 * N_HINGE),
-    ("term_b", "double", 9 * N_HINGE), ("poly", "double", 8 * N_HINGE),
-    ("zero_offset", "double", N_HINGE),
+    ("geom_ids", "int", (G,)), ("body_ids", "int", (G,)), ("pairs", "int", (NPMAX, 2)),
+    ("law_kind", "int", (N_HINGE,)), ("n_terms", "int", (N_HINGE,)),
+    ("n_vars", "int", (N_HINGE,)),
+    ("var_idx", "int", (N_HINGE, MAX_VARS)), ("var_deg", "int", (N_HINGE, MAX_VARS)),
+    ("is_linear", "int", (N_HINGE,)), ("n_poly", "int", (N_HINGE,)),
+    ("dt", "double", None), ("dof_mask", "double", (G, NVMAX)),
+    ("term_sign", "double", (N_HINGE, MAX_TERMS)), ("term_expa", "double", (N_HINGE, MAX_TERMS)),
+    ("term_b", "double", (N_HINGE, MAX_TERMS, MAX_VARS)), ("poly", "double", (N_HINGE, MAX_POLY)),
+    ("zero_offset", "double", (N_HINGE,)),
     ("rad2deg", "double", None), ("deg", "double", None), ("exp_arg_max", "double", None),
     ("stop_factor", "double", None), ("stop_stiffness", "double", None),
     ("stop_floor", "double", None), ("stop_width_deg", "double", None),
@@ -94,35 +111,131 @@ _STATIC_SPEC = (
     ("half_pi", "double", None), ("two_pi", "double", None),
 )
 
+#: The per-step record the C code writes for the reductions (float32, pre-step state):
+#: (name, shape), in this order, each field row-major.
+RECORD_FIELDS = (("t", ()), ("env_force", (G,)), ("env_depth", (G,)), ("floor_depth", (G,)),
+                 ("self_force", (G,)), ("com_pos", (G, 3)), ("com_vel", (G, 3)),
+                 ("ang_vel", (G, 3)), ("head_xmat", (3, 3)))
+
+
+def _offsets(fields):
+    """{name: (offset, size)} of consecutive fields, and the total size."""
+    out, o = {}, 0
+    for name, k in fields:
+        out[name] = (o, k)
+        o += k
+    return out, o
+
+
+RECORD, RECORD_SIZE = _offsets([(n, int(np.prod(shape))) for n, shape in RECORD_FIELDS])
+
+
+def record_field(rec, name):
+    """Field ``name`` of records ``rec`` (..., RECORD_SIZE), shaped (..., *its shape)."""
+    o, k = RECORD[name]
+    return rec[..., o:o + k].reshape(rec.shape[:-1] + dict(RECORD_FIELDS)[name])
+
 
 def _c_struct(name, fields):
-    lines = [f"  {ct} {n}{'' if k is None else f'[{k}]'};" for n, ct, k in fields]
+    lines = [f"  {ct} {n}{''.join(f'[{k}]' for k in shape or ())};" for n, ct, shape in fields]
     return "typedef struct {\n" + "\n".join(lines) + f"\n}} {name};\n"
 
 
-def structs_source(lane_spec) -> str:
-    return (_c_struct("fs_static", _STATIC_SPEC)
-            + _c_struct("fs_lane", [(n, "double", k) for n, k in lane_spec]))
+def _c_offsets(table, struct, names):
+    items = ", ".join(f"(int)offsetof({struct}, {n})" for n in names)
+    return f"static const int {table}[] = {{{items}, (int)sizeof({struct})}};\n"
+
+
+def header_source(lane_spec) -> str:
+    """The C header generated from the tables above (spliced into fallsweep_native.c)."""
+    lane_fields = [(n, "double", None if k is None else (k,)) for n, k in lane_spec]
+    defines = dict(G=G, NH=N_HINGE, NVMAX=NVMAX, NPMAX=NPMAX, FS_MAX_TERMS=MAX_TERMS,
+                   FS_MAX_VARS=MAX_VARS, FS_MAX_POLY=MAX_POLY)
+    defines.update({f"R_{name.upper()}": o for name, (o, _) in RECORD.items()})
+    defines["R_SIZE"] = RECORD_SIZE
+    rec = ", ".join(f"R_{name.upper()}" for name, _ in RECORD_FIELDS)
+    return ("/* generated by fallsweep.physics.native.header_source: do not edit */\n"
+            + "".join(f"#define {k} {v}\n" for k, v in defines.items())
+            + _c_struct("fs_static", _STATIC_SPEC) + _c_struct("fs_lane", lane_fields)
+            + _c_offsets("fs_static_layout", "fs_static", [n for n, _, _ in _STATIC_SPEC])
+            + _c_offsets("fs_lane_layout", "fs_lane", [n for n, _ in lane_spec])
+            + f"static const int fs_record_layout[] = {{{rec}, R_SIZE}};\n")
 
 
 @functools.lru_cache(maxsize=None)
 def _static_ctype():
     ct = {"int": ctypes.c_int, "double": ctypes.c_double}
+
+    def ctype(t, shape):
+        c = ct[t]
+        for k in reversed(shape or ()):
+            c = c * k
+        return c
     return type("fs_static", (ctypes.Structure,),
-                {"_fields_": [(n, ct[t] if k is None else ct[t] * k) for n, t, k in _STATIC_SPEC]})
+                {"_fields_": [(n, ctype(t, shape)) for n, t, shape in _STATIC_SPEC]})
+
+
+def expected_layout(lane_spec) -> dict:
+    """The layouts Python writes and reads: byte offsets of the fields of fs_static (as ctypes
+    lays out the Structure) and of fs_lane (consecutive doubles, ``pack_lanes``), then the
+    struct's size; float offsets of the record fields, then the record's size."""
+    st = _static_ctype()
+    lane, size = _offsets([(n, 1 if k is None else k) for n, k in lane_spec])
+    return {"fs_static": [getattr(st, n).offset for n, _, _ in _STATIC_SPEC] + [ctypes.sizeof(st)],
+            "fs_lane": [8 * o for o, _ in lane.values()] + [8 * size],
+            "record": [o for o, _ in RECORD.values()] + [RECORD_SIZE]}
+
+
+_LAYOUT_IDS = {"fs_static": 0, "fs_lane": 1, "record": 2}
+
+
+def compiled_layout(lib) -> dict:
+    """The same layouts as the compiled C library reports them (``fs_layout``)."""
+    out = {}
+    for name, which in _LAYOUT_IDS.items():
+        n = lib.fs_layout(which, None, 0)
+        buf = (ctypes.c_int * n)()
+        lib.fs_layout(which, buf, n)
+        out[name] = list(buf)
+    return out
+
+
+def check_layout(lib, lane_spec) -> None:
+    """Raise if Python's and the compiled library's layouts of a shared buffer differ."""
+    want, got = expected_layout(lane_spec), compiled_layout(lib)
+    names = {"fs_static": [n for n, _, _ in _STATIC_SPEC] + ["sizeof"],
+             "fs_lane": [n for n, _ in lane_spec] + ["sizeof"],
+             "record": [n for n, _ in RECORD_FIELDS] + ["size"]}
+    for buf in want:
+        if want[buf] != got[buf]:
+            bad = next((f"{n}: Python {w}, C {g}" for n, w, g in
+                        zip(names[buf], want[buf], got[buf]) if w != g),
+                       f"{len(want[buf])} entries in Python, {len(got[buf])} in C")
+            raise RuntimeError(f"native backend: layout of {buf} differs between Python and "
+                               f"the compiled C library ({bad})")
+
+
+def library(lane_spec) -> ctypes.CDLL:
+    """The compiled library for ``lane_spec`` (loaded once per process by fallsweep.native),
+    its layouts checked against Python's (three small calls, on every use)."""
+    lib = native_lib.load(header_source(lane_spec))
+    check_layout(lib, lane_spec)
+    return lib
 
 
 def _law_tables():
     """Per-DoF description of passive._nonlinear: kind (0 linear, 1 exp, 2 poly), exp terms
-    (sign, exp(a), b over up to 3 variables), the variables (DoF index, degrees?) and the
-    polynomial coefficients."""
+    (sign, exp(a), b over up to MAX_VARS variables), the variables (DoF index, degrees?) and
+    the polynomial coefficients."""
     t = dict(law_kind=np.zeros(N_HINGE, int), n_terms=np.zeros(N_HINGE, int),
-             n_vars=np.zeros(N_HINGE, int), var_idx=np.zeros((N_HINGE, 3), int),
-             var_deg=np.zeros((N_HINGE, 3), int), n_poly=np.zeros(N_HINGE, int),
-             term_sign=np.zeros((N_HINGE, 3)), term_expa=np.zeros((N_HINGE, 3)),
-             term_b=np.zeros((N_HINGE, 3, 3)), poly=np.zeros((N_HINGE, 8)))
+             n_vars=np.zeros(N_HINGE, int), var_idx=np.zeros((N_HINGE, MAX_VARS), int),
+             var_deg=np.zeros((N_HINGE, MAX_VARS), int), n_poly=np.zeros(N_HINGE, int),
+             term_sign=np.zeros((N_HINGE, MAX_TERMS)), term_expa=np.zeros((N_HINGE, MAX_TERMS)),
+             term_b=np.zeros((N_HINGE, MAX_TERMS, MAX_VARS)), poly=np.zeros((N_HINGE, MAX_POLY)))
 
     def exp_law(i, terms, vars_, deg):
+        if len(terms) > MAX_TERMS or len(vars_) > MAX_VARS:
+            raise ValueError("native backend: joint law larger than the compiled limits")
         t["law_kind"][i] = 1
         t["n_terms"][i] = len(terms)
         t["n_vars"][i] = len(vars_)
@@ -147,6 +260,8 @@ def _law_tables():
         t["n_vars"][i] = 1
         t["var_idx"][i, 0] = i
         c = passive.SHOULDER_ABDUCTION_POLY
+        if len(c) > MAX_POLY:
+            raise ValueError("native backend: joint law larger than the compiled limits")
         t["n_poly"][i] = len(c)
         t["poly"][i, :len(c)] = c
     return t
@@ -160,7 +275,7 @@ def make_static(static: Static, mj_model, head: int):
     vals = dict(nv=mj_model.nv, nq=mj_model.nq, nbody=mj_model.nbody, npair=len(pairs), head=head,
                 n_plat_dirs=contact_mod._N_PLATFORM_DIRS, n_rail_dirs=contact_mod._N_RAIL_DIRS,
                 geom_ids=static.geom_ids, body_ids=static.body_ids,
-                pairs=np.pad(pairs.reshape(-1), (0, 2 * NPMAX - pairs.size)),
+                pairs=np.pad(pairs, ((0, NPMAX - len(pairs)), (0, 0))),
                 is_linear=passive._IS_LINEAR.astype(int), dt=float(mj_model.opt.timestep),
                 zero_offset=passive.ZERO_OFFSET_NM, rad2deg=passive._RAD2DEG, deg=passive.DEG,
                 exp_arg_max=passive.EXP_ARG_MAX, stop_factor=passive.STOP_FACTOR,
@@ -171,14 +286,14 @@ def make_static(static: Static, mj_model, head: int):
     mask[:, :mj_model.nv] = np.asarray(static.dof_mask)
     vals["dof_mask"] = mask
     vals.update(_law_tables())
-    for name, _, k in _STATIC_SPEC:
+    for name, _, shape in _STATIC_SPEC:
         v = vals[name]
-        if k is None:
+        if shape is None:
             setattr(s, name, v)
         else:
-            arr = np.asarray(v).reshape(-1)
-            assert arr.size == k, name
-            getattr(s, name)[:] = arr.tolist()
+            arr = np.asarray(v)
+            assert arr.shape == shape, (name, arr.shape, shape)
+            np.ctypeslib.as_array(getattr(s, name))[...] = arr
     return s
 
 
@@ -203,25 +318,18 @@ class NativeBatch:
 
     ``inputs``: batched FallInputs (leading axis = falls), as Scenario.inputs builds them."""
 
-    R_FIELDS = (("t", 1), ("env_force", G), ("env_depth", G), ("floor_depth", G),
-                ("self_force", G), ("com_pos", 3 * G), ("com_vel", 3 * G), ("ang_vel", 3 * G),
-                ("head_xmat", 9))
+    R_FIELDS = RECORD_FIELDS
 
     def __init__(self, static: Static, model, inputs, head: int, threads: int | None = None):
         self.static = static
         base = model.mj_model if hasattr(model, "mj_model") else model
         self.n = int(np.shape(inputs.qpos)[0])
         lane_spec = _lane_spec(inputs)
-        self.lib = native_lib.load(structs_source(lane_spec))
+        self.lib = library(lane_spec)
         self.c_static = make_static(static, base, head)
-        if self.lib.fs_static_size() != ctypes.sizeof(self.c_static):
-            raise RuntimeError("native backend: fs_static layout mismatch")
         self.lanes = pack_lanes(inputs, lane_spec)
-        if self.lib.fs_lane_size() != self.lanes.shape[1] * 8:
-            raise RuntimeError("native backend: fs_lane layout mismatch")
         self.threads = int(threads or len(os.sched_getaffinity(0)))
-        self.rsize = self.lib.fs_record_size()
-        assert self.rsize == sum(k for _, k in self.R_FIELDS)
+        self.rsize = RECORD_SIZE
         # one MjModel per distinct body (BodyFields), as batch.with_body does to the mjx.Model
         body = inputs.body
         models, self.models, self.datas = {}, [], []
@@ -288,14 +396,7 @@ class NativeBatch:
 
     def split(self, rec):
         """Dict of the record's fields, shaped (B, K, ...)."""
-        out, o = {}, 0
-        B, K = rec.shape[:2]
-        for name, k in self.R_FIELDS:
-            a = rec[:, :, o:o + k]
-            o += k
-            out[name] = a[..., 0] if k == 1 else (a.reshape(B, K, G, 3) if k == 3 * G else
-                                                   a.reshape(B, K, 3, 3) if k == 9 else a)
-        return out
+        return {name: record_field(rec, name) for name, _ in RECORD_FIELDS}
 
 
 # ------------------------------------------------------------------------------- reductions
@@ -310,15 +411,9 @@ def _carry0(n: int, n36: int):
 def _reduce_block(carry, rec, valid, dt, head: int, pelvis: int, n15: int, n36: int):
     """Fold a (B, K, R) record block into the carries with reductions.update (steps with
     valid = False leave the carry as it is)."""
-    B, K = rec.shape[:2]
-    t = rec[..., 0]
-    o = 1
-    ef, ed, fd = rec[..., o:o + G], rec[..., o + G:o + 2 * G], rec[..., o + 2 * G:o + 3 * G]
-    o += 4 * G                                   # self_force is not reduced
-    cp = rec[..., o:o + 3 * G].reshape(B, K, G, 3)
-    cv = rec[..., o + 3 * G:o + 6 * G].reshape(B, K, G, 3)
-    av = rec[..., o + 6 * G:o + 9 * G].reshape(B, K, G, 3)
-    hx = rec[..., o + 9 * G:o + 9 * G + 9].reshape(B, K, 3, 3)
+    t, ef, ed, fd, cp, cv, av, hx = (record_field(rec, name) for name in (
+        "t", "env_force", "env_depth", "floor_depth", "com_pos", "com_vel", "ang_vel",
+        "head_xmat"))                            # self_force is not reduced
 
     def lane(c, t, ef, ed, fd, cp, cv, av, hx):
         def body(c, x):

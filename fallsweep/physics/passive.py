@@ -39,6 +39,10 @@ Sources and decisions (reasoning in docs/joint_laws.md)
   the limit value within 2 deg.  Linear laws: ``A = (10000 Nm/deg - k) * 1 deg`` so that the
   stiffness rises from ``k`` to 10,000 Nm/deg within 2 deg.  Numerical cap:
   ``A_eff = min(A, stop_cap_Nm_per_rad * 1 deg)``.
+
+C twin (native backend, fallsweep/native/fallsweep_native.c): ``nonlinear_comp`` mirrors
+``_nonlinear(compensated=True)``, ``passive_laws`` mirrors :func:`elastic_torque` and
+:func:`stop_stiffness` (``stop_profile`` / ``stop_slope``); tests/test_native_forces.py.
 """
 
 from __future__ import annotations
