@@ -49,18 +49,87 @@ DEFAULTS = dict(root_height_offset_m=0.0, pitch_deg=0.0, roll_deg=0.0, yaw_deg=0
 
 
 def _rot(yaw, pitch, roll):
+    """R = Rz(yaw) Ry(pitch) Rx(roll), one (3, 3) per element of the angle arrays (rad):
+    shape (n, 3, 3).  The factors are multiplied by np.matmul one row at a time (its batched
+    loop), as a single rotation's ``Rz @ Ry @ Rx`` would be."""
+    yaw, pitch, roll = (np.asarray(a, float) for a in (yaw, pitch, roll))
     cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
-    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    z, o = np.zeros_like(yaw), np.ones_like(yaw)
+    mat = lambda *e: np.stack(e, axis=-1).reshape(yaw.shape + (3, 3))  # noqa: E731
+    Rz = mat(cy, -sy, z, sy, cy, z, z, z, o)
+    Ry = mat(cp, z, sp, z, o, z, -sp, z, cp)
+    Rx = mat(o, z, z, z, cr, -sr, z, sr, cr)
     return Rz @ Ry @ Rx
 
 
-def _quat(R):
-    import mujoco
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, R.reshape(-1))
+#: MuJoCo's mjMINVAL (double precision), the tolerance of mju_normalize4
+_MJ_MINVAL = 1e-15
+
+
+def _mat2quat(R):
+    """Unit quaternions (w, x, y, z) of rotation matrices ``R`` (n, 3, 3): (n, 4).
+
+    The same arithmetic as MuJoCo's ``mju_mat2Quat`` (engine_util_spatial.c) in the same order,
+    so the float64 results are the same bits: the largest of |w|, |x|, |y|, |z| (chosen by the
+    trace, then the largest diagonal element) from a square root, the other three as
+    0.25 * (difference or sum of off-diagonal elements) / it; then ``mju_normalize4``: the norm
+    as (w^2 + x^2) + (y^2 + z^2), the quaternion scaled by 1 / norm only when |norm - 1| >
+    mjMINVAL, the identity when norm < mjMINVAL."""
+    m = np.asarray(R, float).reshape(-1, 9)
+    m0, m1, m2, m3, m4, m5, m6, m7, m8 = m.T
+    q = np.empty((len(m), 4))
+    b0 = (m0 + m4 + m8) > 0
+    b1 = ~b0 & (m0 > m4) & (m0 > m8)
+    b2 = ~b0 & ~b1 & (m4 > m8)
+    b3 = ~(b0 | b1 | b2)
+    # (rows, index of the largest component, its radicand, [(index, numerator) of the others])
+    cases = (
+        (b0, 0, lambda i: 1 + m0[i] + m4[i] + m8[i],
+         ((1, lambda i: m7[i] - m5[i]), (2, lambda i: m2[i] - m6[i]), (3, lambda i: m3[i] - m1[i]))),
+        (b1, 1, lambda i: 1 + m0[i] - m4[i] - m8[i],
+         ((0, lambda i: m7[i] - m5[i]), (2, lambda i: m1[i] + m3[i]), (3, lambda i: m2[i] + m6[i]))),
+        (b2, 2, lambda i: 1 - m0[i] + m4[i] - m8[i],
+         ((0, lambda i: m2[i] - m6[i]), (1, lambda i: m1[i] + m3[i]), (3, lambda i: m5[i] + m7[i]))),
+        (b3, 3, lambda i: 1 - m0[i] - m4[i] + m8[i],
+         ((0, lambda i: m3[i] - m1[i]), (1, lambda i: m2[i] + m6[i]), (2, lambda i: m5[i] + m7[i]))),
+    )
+    for rows, k, radicand, others in cases:
+        i = np.flatnonzero(rows)
+        if i.size == 0:
+            continue
+        big = 0.5 * np.sqrt(radicand(i))
+        q[i, k] = big
+        for j, numerator in others:
+            q[i, j] = 0.25 * numerator(i) / big
+    w, x, y, z = q.T
+    norm = np.sqrt((w * w + x * x) + (y * y + z * z))
+    scale = (norm >= _MJ_MINVAL) & (np.abs(norm - 1) > _MJ_MINVAL)
+    q[scale] *= (1 / norm[scale])[:, None]
+    q[norm < _MJ_MINVAL] = (1.0, 0.0, 0.0, 0.0)
     return q
+
+
+def _column(samples: pd.DataFrame, key: str):
+    """(values, given) of the parameter column ``key``: float64 values (``float`` of each) and
+    the rows that give one.  A missing column or a None gives none; NaN is a value."""
+    n = len(samples)
+    if key not in samples.columns:
+        return np.zeros(n), np.zeros(n, bool)
+    a = samples[key].to_numpy()
+    if a.dtype != object:
+        return a.astype(float), np.ones(n, bool)
+    given = np.fromiter((v is not None for v in a), bool, n)
+    return np.fromiter((0.0 if v is None else float(v) for v in a), float, n), given
+
+
+def _first_appearance(keys: np.ndarray):
+    """(first, code) of the distinct ``keys`` numbered in order of first appearance: ``first``
+    the row of each distinct key's first appearance, ``code`` (n,) each row's number."""
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return first[order], rank[np.reshape(inverse, -1)]
 
 
 def _np_canonical(tree):
@@ -155,74 +224,115 @@ class Scenario:
         return self._variants[k]
 
     def inputs(self, samples: pd.DataFrame) -> FallInputs:
-        """Batched FallInputs (numpy leaves, leading axis = rows of ``samples``)."""
-        rows = samples.to_dict("records")
-        per = [self._one(r) for r in rows]
-        return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *per)
+        """Batched FallInputs (numpy leaves, leading axis = rows of ``samples``), built by
+        columns: float32 / int32 leaves (``_np_canonical``), each row the same bits as that row
+        built alone (tests/test_scenario.py keeps the row-by-row construction as its oracle).
 
-    def _one(self, r: dict) -> FallInputs:
-        get = lambda k: r.get(k, DEFAULTS.get(k)) if r.get(k) is not None else DEFAULTS.get(k)
+        A missing column or a None takes the default (``DEFAULTS``; no platform, the scene's
+        edge, the scene's friction; the joint./drive. families: 0 deg and no drive); NaN is a
+        value.  Body variants: one per distinct (stature, mass), built (or taken from the cache)
+        in order of first appearance, their fields gathered by index."""
+        n = len(samples)
+        if n == 0:          # the leaves' shapes, with no rows
+            return jax.tree_util.tree_map(lambda a: a[:0], self.inputs(pd.DataFrame(index=[0])))
         m = self.model
-        env = self.environment
-        subj = Subject(float(r.get("stature_m", self.subject0.stature_m)),
-                       float(r.get("mass_kg", self.subject0.mass_kg)), self.subject0.sex)
-        var = self.variant(subj)
-        params = self.params0
-        scene = params.scene
-        plat_h = r.get("platform_height_m")
-        if plat_h is not None:
-            scene = scene._replace(platform_on=1.0, platform_height_m=float(plat_h))
-        if r.get("platform_edge_x_m") is not None:
-            scene = scene._replace(platform_edge_x_m=float(r["platform_edge_x_m"]))
-        start_z = float(scene.platform_height_m) if float(scene.platform_on) > 0 else 0.0
-        env_law = params.env_law
-        if get("friction") is not None:
-            env_law = env_law._replace(mu=float(get("friction")))
-        env_law = env_law._replace(K=float(env_law.K) * float(get("ground_stiffness_scale")))
-        kp, kd = dynamics.servo_gains(var.dof_inertia)
-        params = params._replace(scene=scene, env_law=env_law, drive_kp=kp, drive_kd=kd,
-                                 pair_offset_m=var.pair_offset)
+        p0 = self.params0
+
+        def get(key):       # float64 (n,): the column, DEFAULTS where it gives none
+            v, given = _column(samples, key)
+            return v if given.all() else np.where(given, v, float(DEFAULTS.get(key)))
+
+        def rows(x):        # a constant leaf repeated for every row
+            a = np.asarray(x)
+            return np.repeat(a[None], n, axis=0)
+
+        # subjects: one body variant per distinct (stature, mass)
+        def subject_column(key, default):
+            if key not in samples.columns:
+                return np.full(n, float(default))
+            a = samples[key].to_numpy()
+            return np.fromiter((float(v) for v in a), float, n) if a.dtype == object else a.astype(float)
+
+        stature = subject_column("stature_m", self.subject0.stature_m)
+        mass = subject_column("mass_kg", self.subject0.mass_kg)
+        pairs = np.ascontiguousarray(np.stack([stature, mass], axis=1))
+        first, body = _first_appearance(pairs.view(np.dtype((np.void, pairs.itemsize * 2))).reshape(-1))
+        variants = [self.variant(Subject(float(stature[i]), float(mass[i]), self.subject0.sex))
+                    for i in first]
+        of_body = lambda get_one: np.stack([np.asarray(get_one(v)) for v in variants])[body]  # noqa: E731
+
+        # scene, environment contact law, servo gains, self-contact offsets
+        scene0 = p0.scene
+        plat_h, has_plat = _column(samples, "platform_height_m")
+        platform_on = np.where(has_plat, 1.0, float(scene0.platform_on))
+        platform_h = np.where(has_plat, plat_h, float(scene0.platform_height_m))
+        edge, has_edge = _column(samples, "platform_edge_x_m")
+        edge = np.where(has_edge, edge, float(scene0.platform_edge_x_m))
+        start_z = np.where(platform_on > 0, platform_h, 0.0)
+        law0 = p0.env_law
+        mu, has_mu = _column(samples, "friction")
+        if DEFAULTS.get("friction") is not None:
+            mu, has_mu = np.where(has_mu, mu, float(DEFAULTS["friction"])), np.ones(n, bool)
+        mu = np.where(has_mu, mu, float(law0.mu))
+        K = float(law0.K) * get("ground_stiffness_scale")
+        gains = [dynamics.servo_gains(v.dof_inertia) for v in variants]
+        params = jax.tree_util.tree_map(rows, p0)._replace(
+            drive_kp=np.stack([g[0] for g in gains])[body],
+            drive_kd=np.stack([g[1] for g in gains])[body],
+            pair_offset_m=of_body(lambda v: v.pair_offset))
+        params = params._replace(
+            scene=params.scene._replace(platform_on=platform_on, platform_height_m=platform_h,
+                                        platform_edge_x_m=edge),
+            env_law=params.env_law._replace(mu=mu, K=K))
 
         # posture
-        q = np.zeros(m.mj_model.nq)
+        q = np.zeros((n, m.mj_model.nq))
         for i, name in enumerate(m.dof_names):
-            val = r.get(f"joint.{name}_deg")
-            q[7 + i] = np.deg2rad(float(val)) if val is not None else 0.0
-        R = _rot(*np.deg2rad([float(get("yaw_deg")), float(get("pitch_deg")), float(get("roll_deg"))]))
-        pivot = np.array([0.0, 0.0, start_z])
-        root0 = var.root_rel + pivot
-        root = pivot + R @ (root0 - pivot)
-        q[:3] = root
-        q[3:7] = _quat(R)
-        w = np.array([float(get("wx_radps")), float(get("wy_radps")), float(get("wz_radps"))])
-        v_lin = np.array([float(get("vx_mps")), float(get("vy_mps")), float(get("vz_mps"))])
-        qv = np.zeros(m.mj_model.nv)
-        qv[:3] = v_lin + np.cross(w, root - pivot)
-        qv[3:6] = R.T @ w
+            v, given = _column(samples, f"joint.{name}_deg")
+            q[:, 7 + i] = np.where(given, np.deg2rad(v), 0.0)
+        R = _rot(np.deg2rad(get("yaw_deg")), np.deg2rad(get("pitch_deg")), np.deg2rad(get("roll_deg")))
+        pivot = np.zeros((n, 3))
+        pivot[:, 2] = start_z
+        root0 = of_body(lambda v: v.root_rel) + pivot
+        root = pivot + (R @ (root0 - pivot)[:, :, None])[:, :, 0]
+        q[:, :3] = root
+        q[:, 3:7] = _mat2quat(R)
+        w = np.stack([get("wx_radps"), get("wy_radps"), get("wz_radps")], axis=1)
+        v_lin = np.stack([get("vx_mps"), get("vy_mps"), get("vz_mps")], axis=1)
+        qv = np.zeros((n, m.mj_model.nv))
+        qv[:, :3] = v_lin + np.cross(w, root - pivot)
+        qv[:, 3:6] = (np.swapaxes(R, 1, 2) @ w[:, :, None])[:, :, 0]
 
-        # push
-        seg = str(get("push_segment"))
-        si = m.segment_index(seg)
-        t = var.table
-        dvec = (t.loc[seg, ["dist_x_m", "dist_y_m", "dist_z_m"]].to_numpy(float)
-                - t.loc[seg, ["prox_x_m", "prox_y_m", "prox_z_m"]].to_numpy(float))
-        point = float(get("push_height_frac")) * dvec
-        az, el = np.deg2rad(float(get("push_azimuth_deg"))), np.deg2rad(float(get("push_elevation_deg")))
-        f = float(get("push_force_N")) * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        # push: segment names numbered in order of first appearance (an unknown one raises)
+        seg_default = str(DEFAULTS.get("push_segment"))
+        if "push_segment" in samples.columns:
+            segs = np.array([seg_default if s is None else str(s)
+                             for s in samples["push_segment"].to_numpy()], dtype=object)
+        else:
+            segs = np.full(n, seg_default, dtype=object)
+        seg_code, seg_names = pd.factorize(segs)
+        seg_index = np.array([m.segment_index(s) for s in seg_names], np.int32)
+        dvec = np.stack([np.stack([v.table.loc[s, ["dist_x_m", "dist_y_m", "dist_z_m"]].to_numpy(float)
+                                   - v.table.loc[s, ["prox_x_m", "prox_y_m", "prox_z_m"]].to_numpy(float)
+                                   for s in seg_names]) for v in variants])     # (bodies, segments, 3)
+        point = get("push_height_frac")[:, None] * dvec[body, seg_code]
+        az, el = np.deg2rad(get("push_azimuth_deg")), np.deg2rad(get("push_elevation_deg"))
+        f = get("push_force_N")[:, None] * np.stack(
+            [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
 
         # set-up drive
-        mask = np.zeros(26)
-        target = q[7:].copy()
+        mask = np.zeros((n, dynamics.N_HINGE))
+        target = q[:, 7:].copy()
         for i, name in enumerate(m.dof_names):
-            val = r.get(f"drive.{name}_deg")
-            if val is not None:
-                mask[i] = 1.0
-                target[i] = np.deg2rad(float(val))
+            v, given = _column(samples, f"drive.{name}_deg")
+            mask[:, i] = given
+            target[:, i] = np.where(given, np.deg2rad(v), target[:, i])
         ctrl = dynamics.Controls(
-            push_segment=np.int32(si), push_force_N=f, push_point_m=point,
-            push_t0_s=float(get("push_t0_s")), push_duration_s=float(get("push_duration_s")),
-            drive_mask=mask, drive_start_rad=q[7:].copy(), drive_target_rad=target,
-            drive_duration_s=float(get("drive_duration_s")), lock_mask=self.lock_mask)
-        inp = FallInputs(qpos=q, qvel=qv, start_z=start_z + float(get("root_height_offset_m")),
-                         settle=1.0, ctrl=ctrl, params=params, body=BodyFields(**var.fields))
+            push_segment=seg_index[seg_code], push_force_N=f, push_point_m=point,
+            push_t0_s=get("push_t0_s"), push_duration_s=get("push_duration_s"),
+            drive_mask=mask, drive_start_rad=q[:, 7:].copy(), drive_target_rad=target,
+            drive_duration_s=get("drive_duration_s"), lock_mask=rows(self.lock_mask))
+        body_fields = BodyFields(**{k: of_body(lambda v, k=k: v.fields[k]) for k in BodyFields._fields})
+        inp = FallInputs(qpos=q, qvel=qv, start_z=start_z + get("root_height_offset_m"),
+                         settle=np.ones(n), ctrl=ctrl, params=params, body=body_fields)
         return _np_canonical(inp)
