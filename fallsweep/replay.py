@@ -219,7 +219,7 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     inverse = "inverse" in rec
     if inverse:
         chunk = int(rec["inverse"].get("batch_size", rec.get("chunk_size_resolved", 1)))
-        from fallsweep.inverse.search import apply_mode_semantics
+        from fallsweep.space import apply_mode_semantics
         rows = _samples_of(df.iloc[[row]])
         rows = apply_mode_semantics(rows).reset_index(drop=True)
         batch = pd.concat([rows] * chunk, ignore_index=True)

@@ -332,7 +332,7 @@ def _load_inverse(d: Path) -> SimpleNamespace:
 # --------------------------------------------------------------------------------------------
 
 def _usable(all_: pd.DataFrame) -> np.ndarray:
-    from fallsweep.inverse.search import FLAGGED_STATUS
+    from fallsweep.physics.status import FLAGGED_STATUS
 
     return (~all_["status"].isin(FLAGGED_STATUS).to_numpy()
             & np.isfinite(all_["disc.total"].to_numpy(float)))
@@ -1236,7 +1236,7 @@ def _inverse_report(d: Path, k: int, render: bool) -> str:
 
 def _sweep_report(d: Path, k: int) -> str:
     from fallsweep import plots
-    from fallsweep.inverse.search import FLAGGED_STATUS
+    from fallsweep.physics.status import FLAGGED_STATUS
 
     path = d / "results.parquet"
     df, rec = _read(path)

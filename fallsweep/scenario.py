@@ -39,13 +39,7 @@ from fallsweep.body.segments import TREE_ORDER
 from fallsweep.physics import contact as contact_mod
 from fallsweep.physics import dynamics
 from fallsweep.physics.batch import BodyFields, FallInputs
-
-DEFAULTS = dict(root_height_offset_m=0.0, pitch_deg=0.0, roll_deg=0.0, yaw_deg=0.0,
-                vx_mps=0.0, vy_mps=0.0, vz_mps=0.0, wx_radps=0.0, wy_radps=0.0, wz_radps=0.0,
-                push_force_N=0.0, push_azimuth_deg=0.0, push_elevation_deg=0.0,
-                push_segment="upper_torso", push_height_frac=0.5, push_t0_s=0.0,
-                push_duration_s=0.0, drive_duration_s=0.0, friction=None,
-                ground_stiffness_scale=1.0)
+from fallsweep.space import DEFAULTS  # each parameter's default, registered in fallsweep.space
 
 
 def _rot(yaw, pitch, roll):

@@ -7,8 +7,10 @@ import sys
 import pytest
 
 from fallsweep.body.joints import DOF_NAMES
+from fallsweep import space
 from fallsweep.config import (PARAMETERS, PRESETS, SCHEMA, ConfigError, Field, SweepConfig,
-                              load_config, parameter, parse_override)
+                              keys_help, load_config, parameter, parse_override)
+from fallsweep.errors import InputError
 
 EXPECTED_PRESETS = {"walk_off_ledge", "push_from_behind", "standing_backward", "quickstart"}
 
@@ -240,3 +242,59 @@ def test_shell_modules_do_not_import_jax():
     code = ("import sys, fallsweep.config, fallsweep.space, fallsweep.results; "
             "assert 'jax' not in sys.modules, 'jax imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_the_parameter_space_lives_in_fallsweep_space():
+    # config re-exports the registry and the spec grammar; the objects are fallsweep.space's
+    from fallsweep import config
+    for name in ("PARAMETERS", "PARAMETER_FAMILIES", "Param", "parameter", "validate_space",
+                 "spec_kind", "spec_support", "NORMAL_SD_MARGIN"):
+        assert getattr(config, name) is getattr(space, name), name
+    assert ConfigError is InputError
+
+
+SCENE_PARAMETERS = [("environment", "platform_height_m"), ("environment", "platform_edge_x_m"),
+                    ("subject", "stature_m"), ("subject", "mass_kg")]
+
+
+@pytest.mark.parametrize("section,key", SCENE_PARAMETERS)
+def test_a_scene_key_that_is_a_parameter_is_registered_and_checked_once(section, key):
+    f, p = SCHEMA[section][key], PARAMETERS[key]
+    assert f.param == key
+    assert (f.unit, f.bounds, f.lo_open) == (p.unit, (p.lo, p.hi), p.lo_open)
+    # the file key and the space entry are checked by one function: the same words
+    for bad in ("-1e3", "1e6", "'high'"):
+        msgs = []
+        for where in (f"{section}.{key}", f"space.{key}"):
+            with pytest.raises(ConfigError) as exc:
+                load_config({}, [f"{where}={bad}"])
+            msg = str(exc.value)
+            assert msg.startswith(where + ": ") and "\n" not in msg, msg
+            msgs.append(msg.split(": ", 1)[1])
+        assert msgs[0] == msgs[1], msgs
+
+
+def test_help_lists_defaults_and_mode_rules():
+    text = " ".join(keys_help().split())
+    assert "default upper_torso" in text and "default: environment.platform_height_m" in text
+    assert "fall modes" in text and "walk_off" in text and "push_azimuth_deg" in text
+
+
+def test_one_error_type_for_configs_observations_cases_and_devices(tmp_path):
+    """Configs, observations, case files and device options fail with fallsweep.errors.
+    InputError, one line starting with the dotted key."""
+    from fallsweep.inverse.case import check_options, load_case
+    from fallsweep.inverse.observation import Observation
+    from fallsweep.scaleout import resolve_devices
+
+    bad_case = tmp_path / "c.toml"
+    bad_case.write_text("[sweep]\nseed = -1\n[observation]\nlabel = 'prone'\n")
+    for call, key in ((lambda: load_config({}, ["subject.sex=other"]), "subject.sex"),
+                      (lambda: Observation.from_dict({"label": "upside_down"}), "label.value"),
+                      (lambda: load_case(bad_case), "sweep.seed"),
+                      (lambda: check_options({"budget": 0}, "inverse."), "inverse.budget"),
+                      (lambda: resolve_devices("many"), "devices")):
+        with pytest.raises(InputError) as exc:
+            call()
+        msg = str(exc.value)
+        assert msg.startswith(key + ": ") and "\n" not in msg, msg

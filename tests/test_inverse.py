@@ -1,7 +1,9 @@
 """Inverse search: observations and their one-line errors, the discrepancy's terms and mirror
-symmetry, ranking without flagged falls, the posterior's weights, case files and the CLI, and
-the behaviour that matters: from the final posture of a fall simulated from a known initial
-condition, the search recovers the mode and brackets the parameters.
+symmetry, the search loop (flagged falls never ranked, the posterior's weights, the methods,
+saving and the CLI), and the behaviour that matters: from the final posture of a fall simulated
+from a known initial condition, the search recovers the mode and brackets the parameters.
+Its parts have their own files: test_proposal.py, test_posterior.py, test_case.py; the mode
+rules are tested in test_space.py.
 
 Engine searches share one compiled program: 2.0 s falls (4000 steps of 0.5 ms) from a 1 m
 platform in batches of 32.  Everything else runs on a synthetic forward model (``fake_evaluate``
@@ -9,7 +11,6 @@ monkeypatched over fallsweep.inverse.search.evaluate), so it simulates nothing."
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -158,15 +159,6 @@ def test_bad_observation_one_line_naming_the_field(raw, field):
     assert "\n" not in msg
 
 
-def test_bad_observation_in_a_case_file_names_the_table(tmp_path):
-    p = tmp_path / "case.toml"
-    p.write_text('[sweep]\n[observation.positions]\nhead = { x_m = 1.0, sd_m = -1.0 }\n')
-    with pytest.raises(ValueError, match=r"^observation\.positions\.head\.sd_m: "):
-        S.load_case(p)
-    with pytest.raises(ValueError, match=r"^observation\.positions\.head\.sd_m: "):
-        Observation.from_file(p)
-
-
 # --------------------------------------------------------------------------------------------
 # Discrepancy
 # --------------------------------------------------------------------------------------------
@@ -270,29 +262,23 @@ def test_unknown_facing_is_invariant_to_mirroring():
 
 
 # --------------------------------------------------------------------------------------------
-# Ranking, flagged falls, mode semantics, posterior weights (synthetic, no physics)
+# The search loop: flagged falls, posterior weights, methods (synthetic, no physics)
 # --------------------------------------------------------------------------------------------
 
-def test_rank_candidates_drops_flagged_and_undefined():
-    table = pd.DataFrame({"sample_id": np.arange(6),
-                          "status": ["unstable", "penetration", "ok", "not_at_rest", "ok", "ok"],
-                          "disc.total": [0.0, 0.1, 3.0, 1.0, np.nan, 2.0]})
-    ranked = S.rank_candidates(table, top_k=10)
-    assert ranked["sample_id"].tolist() == [3, 5, 2]
-    assert ranked["search.rank"].tolist() == [1, 2, 3]
-    post, eps = S.abc_posterior(table, accept_fraction=0.5)
-    assert set(post["sample_id"]) <= {2, 3, 5}
-    assert post["search.weight"].sum() == pytest.approx(1.0)
-
-
-def test_mode_semantics_switch_parameters_off():
-    rows = pd.DataFrame({"mode": ["walk_off", "push", "other"], "vx_mps": [1.0, 1.0, 1.0],
-                         "push_force_N": [300.0, 300.0, 300.0]})
-    eff = S.apply_mode_semantics(rows)
-    assert eff["push_force_N"].tolist() == [0.0, 300.0, 300.0]
-    assert eff["vx_mps"].tolist() == [1.0, 0.0, 1.0]
-    assert rows["vx_mps"].tolist() == [1.0, 1.0, 1.0]          # a copy
-    assert S.active_mask(["walk_off", "push"], "vx_mps").tolist() == [True, False]
+def test_search_module_keeps_its_names():
+    """What tests, notebooks and the CLI import from fallsweep.inverse.search is still there
+    (the parts' own objects)."""
+    from fallsweep import space
+    from fallsweep.inverse import case, posterior, proposal
+    from fallsweep.physics import status
+    for mod, names in ((space, ("apply_mode_semantics", "active_mask", "MODE_INACTIVE")),
+                       (posterior, ("rank_candidates", "abc_posterior", "credible_intervals",
+                                    "MIN_ACCEPTED")),
+                       (case, ("load_case", "check_options", "Case", "METHODS")),
+                       (proposal, ("MAX_ROUNDS",)), (status, ("FLAGGED_STATUS",))):
+        for name in names:
+            assert getattr(S, name) is getattr(mod, name), name
+    assert S.FLAGGED_STATUS == ("unstable", "penetration")
 
 
 def test_flagged_falls_never_ranked_nor_in_the_posterior(monkeypatch):
@@ -393,18 +379,6 @@ def test_save_and_cli(tmp_path, fake_engine, capsys):
     # bad options fail with one line
     assert main(["inverse", str(case), "--budget", "0", "--quiet"]) == 2
     assert capsys.readouterr().err.strip().startswith("fallsweep: error: --budget: ")
-
-
-def test_worked_case_file_loads():
-    case = S.load_case(Path(__file__).resolve().parents[1] / "configs/cases/platform_3m.toml")
-    assert case.name == "platform_3m"
-    assert case.config.environment.platform_height_m == 3.0
-    assert case.config.environment.platform_edge_x_m == 0.3
-    assert case.config.simulation.duration_s == 3.0
-    assert set(case.config.space["mode"]["values"]) == {"walk_off", "push"}
-    assert set(case.observation.positions) == {"head", "lower_torso"}
-    assert all(0.1 <= lm.sd_m[0] <= 0.2 for lm in case.observation.positions.values())
-    assert case.observation.label.value == "supine" and case.observation.head_impact.present
 
 
 # --------------------------------------------------------------------------------------------

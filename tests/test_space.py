@@ -1,4 +1,5 @@
-"""Sampling plans: determinism, shapes, distributions, grid factorial."""
+"""The parameter space (fallsweep.space): the registry's defaults, the fall-mode rules, and the
+sampling plans (determinism, shapes, distributions, grid factorial, the mode rules applied)."""
 
 import math
 
@@ -7,8 +8,12 @@ import pandas as pd
 import pytest
 from scipy import stats
 
+from fallsweep import space
 from fallsweep.config import ConfigError, load_config
-from fallsweep.space import grid_size, sample
+from fallsweep.errors import InputError
+from fallsweep.space import (DEFAULTS, LAUNCH_VELOCITIES, MODE_INACTIVE, PARAMETERS,
+                             PUSH_PARAMETERS, active_mask, apply_mode_semantics, grid_size,
+                             parameter, sample)
 
 SPACE = {
     "push_force_N": {"range": [100.0, 600.0]},
@@ -16,7 +21,7 @@ SPACE = {
     "friction": {"dist": "normal", "mean": 0.6, "sd": 0.1},
     "push_segment": {"values": ["upper_torso", "central_torso", "head"]},
     "vx_mps": {"grid": [0.0, 1.0, 5]},
-    "mode": "push",
+    "mode": "slip",                  # a label no mode rule names: the draws as they are
     "push_t0_s": 0.05,
 }
 
@@ -40,7 +45,7 @@ def test_values_respect_their_specs(plan):
     assert df["friction"].between(0, 2).all()            # normal truncated at physical bounds
     assert set(df["push_segment"]) == {"upper_torso", "central_torso", "head"}
     assert set(df["vx_mps"]) == set(np.linspace(0, 1, 5))
-    assert (df["mode"] == "push").all() and (df["push_t0_s"] == 0.05).all()
+    assert (df["mode"] == "slip").all() and (df["push_t0_s"] == 0.05).all()
     assert df["push_force_N"].dtype == np.float64
 
 
@@ -113,3 +118,122 @@ def test_only_fixed_parameters():
     df = sample({"mode": "slip", "friction": 0.2}, "sobol", 10, 0)
     assert len(df) == 10 and (df["friction"] == 0.2).all()
     assert math.isclose(sample({"friction": 0.2}, "grid")["friction"].item(), 0.2)
+
+
+# --------------------------------------------------------------------------------------------
+# Registry defaults and the fall-mode rules
+# --------------------------------------------------------------------------------------------
+
+def test_defaults_are_the_physics_inputs_of_an_absent_parameter():
+    # the defaults fallsweep.scenario used to define itself, unchanged (key order included)
+    assert list(DEFAULTS.items()) == [
+        ("root_height_offset_m", 0.0), ("pitch_deg", 0.0), ("roll_deg", 0.0), ("yaw_deg", 0.0),
+        ("vx_mps", 0.0), ("vy_mps", 0.0), ("vz_mps", 0.0), ("wx_radps", 0.0),
+        ("wy_radps", 0.0), ("wz_radps", 0.0), ("push_force_N", 0.0),
+        ("push_azimuth_deg", 0.0), ("push_elevation_deg", 0.0), ("push_segment", "upper_torso"),
+        ("push_height_frac", 0.5), ("push_t0_s", 0.0), ("push_duration_s", 0.0),
+        ("drive_duration_s", 0.0), ("friction", None), ("ground_stiffness_scale", 1.0)]
+    from fallsweep import scenario
+    assert scenario.DEFAULTS is DEFAULTS
+    for name, p in PARAMETERS.items():
+        assert p.unit is not None and p.doc, name
+        if p.default_from:                          # scene and subject: from the config
+            assert p.default is None and name not in DEFAULTS
+            sec, key = p.default_from.split(".")
+            from fallsweep.config import SCHEMA
+            assert SCHEMA[sec][key].param == name
+        elif p.default is not None and not p.categorical:
+            assert p.lo <= p.default <= p.hi, name   # a default is a value of the parameter
+    assert parameter("joint.r_knee_flexion_deg").default == 0.0
+    assert parameter("drive.r_knee_flexion_deg").default is None
+
+
+def test_mode_rules_are_complete():
+    push_params = {n for n in PARAMETERS if n.startswith("push_")}
+    assert set(PUSH_PARAMETERS) == push_params and len(push_params) == 7
+    assert set(MODE_INACTIVE["walk_off"]) == push_params | {"vz_mps"}
+    assert set(MODE_INACTIVE["jump"]) == push_params
+    assert set(MODE_INACTIVE["push"]) == set(LAUNCH_VELOCITIES) == {
+        "vx_mps", "vy_mps", "vz_mps", "wx_radps", "wy_radps", "wz_radps"}
+    # "off" is the registry default: 0 N, 0 m/s, the default azimuth, segment, height, timing
+    for names in MODE_INACTIVE.values():
+        for n in names:
+            assert PARAMETERS[n].default is not None, n
+    assert space.inactive_in("slip") == () and space.inactive_in("push") == LAUNCH_VELOCITIES
+
+
+def test_mode_semantics_switch_parameters_off():
+    rows = pd.DataFrame({"mode": ["walk_off", "push", "other"], "vx_mps": [1.0, 1.0, 1.0],
+                         "push_force_N": [300.0, 300.0, 300.0]})
+    eff = apply_mode_semantics(rows)
+    assert eff["push_force_N"].tolist() == [0.0, 300.0, 300.0]
+    assert eff["vx_mps"].tolist() == [1.0, 0.0, 1.0]
+    assert rows["vx_mps"].tolist() == [1.0, 1.0, 1.0]          # a copy
+    assert active_mask(["walk_off", "push"], "vx_mps").tolist() == [True, False]
+    # every push parameter is off without a push, at its default (issue 17)
+    rows = pd.DataFrame({"mode": ["walk_off", "jump", "push"],
+                         "push_azimuth_deg": [40.0] * 3, "push_elevation_deg": [10.0] * 3,
+                         "push_height_frac": [0.9] * 3, "push_t0_s": [0.1] * 3,
+                         "push_duration_s": [0.3] * 3, "push_segment": ["head"] * 3,
+                         "wy_radps": [0.5] * 3, "vz_mps": [1.0] * 3})
+    eff = apply_mode_semantics(rows)
+    for name in ("push_azimuth_deg", "push_elevation_deg", "push_height_frac", "push_t0_s",
+                 "push_duration_s", "push_segment"):
+        d = PARAMETERS[name].default
+        assert eff[name].tolist() == [d, d, rows[name].iloc[2]], name
+        assert active_mask(eff["mode"], name).tolist() == [False, False, True]
+    assert eff["wy_radps"].tolist() == [0.5, 0.5, 0.0]
+    assert eff["vz_mps"].tolist() == [0.0, 1.0, 0.0]
+    assert list(eff.columns) == list(rows.columns)              # nothing added
+    # no mode column: nothing to do
+    pd.testing.assert_frame_equal(apply_mode_semantics(rows.drop(columns="mode")),
+                                  rows.drop(columns="mode"))
+
+
+MODE_SPACE = {"mode": {"values": ["walk_off", "push", "jump", "slip"]},
+              "vx_mps": {"range": [0.2, 1.4]}, "vz_mps": {"range": [0.5, 2.0]},
+              "wy_radps": {"range": [0.1, 0.5]}, "push_force_N": {"range": [100.0, 600.0]},
+              "push_azimuth_deg": {"range": [-30.0, 30.0]}, "push_t0_s": 0.05,
+              "push_duration_s": 0.2, "push_segment": {"values": ["upper_torso", "head"]}}
+
+
+@pytest.mark.parametrize("plan", ["random", "sobol", "lhs"])
+def test_sample_applies_the_mode_rules(plan):
+    """The table of a `mode` sweep is the falls simulated, as the inverse search makes them:
+    the rules applied where the samples are made (run_sweep, inverse search, replay)."""
+    df = sample(MODE_SPACE, plan, 256, seed=4)
+    pd.testing.assert_frame_equal(df, apply_mode_semantics(df))         # idempotent: applied
+    mode = df["mode"].to_numpy()
+    for label in ("walk_off", "push", "jump", "slip"):
+        assert (mode == label).sum() > 20, label
+    nopush = np.isin(mode, ["walk_off", "jump"])
+    assert (df.loc[nopush, "push_force_N"] == 0).all()
+    assert (df.loc[nopush, "push_azimuth_deg"] == 0).all()
+    assert (df.loc[nopush, ["push_t0_s", "push_duration_s"]] == 0).all().all()
+    assert (df.loc[nopush, "push_segment"] == "upper_torso").all()
+    assert df.loc[~nopush, "push_force_N"].between(100, 600).all()
+    assert (df.loc[mode == "walk_off", "vz_mps"] == 0).all()
+    assert df.loc[mode == "jump", "vz_mps"].between(0.5, 2.0).all()
+    still = mode == "push"
+    assert (df.loc[still, ["vx_mps", "vz_mps", "wy_radps"]] == 0).all().all()
+    slip = mode == "slip"                                               # no rule: untouched
+    raw = sample({**MODE_SPACE, "mode": {"values": ["slip", "slip2", "slip3", "slip4"]}},
+                 plan, 256, seed=4)
+    pd.testing.assert_frame_equal(df.loc[slip].drop(columns="mode"),
+                                  raw.loc[slip].drop(columns="mode"))
+    assert df["push_force_N"].dtype == np.float64
+    assert df["push_segment"].dtype == raw["push_segment"].dtype            # still strings
+
+
+def test_sample_rules_on_a_grid_keep_every_grid_point():
+    grid = {"mode": {"values": ["walk_off", "push"]}, "vx_mps": {"values": [0.0, 1.0]},
+            "push_force_N": {"values": [100.0, 200.0]}}
+    df = sample(grid, "grid")
+    assert len(df) == 8 and df["sample_id"].tolist() == list(range(8))
+    assert df.drop(columns="sample_id").drop_duplicates().shape[0] == 4  # 2 falls per mode
+
+
+def test_input_error_is_the_config_error():
+    assert ConfigError is InputError and issubclass(InputError, ValueError)
+    with pytest.raises(InputError, match=r"^space\.vx_mps\.range: "):
+        sample({"vx_mps": {"range": [0, 100]}}, "random", 4, 0)

@@ -2,9 +2,13 @@
 
 * fallsweep.inverse.observation: what an investigator measured, with its uncertainty;
 * fallsweep.inverse.discrepancy: the distance of every simulated fall to that evidence;
-* fallsweep.inverse.search: ranking, cross-entropy refinement and the ABC posterior.
+* fallsweep.inverse.case: case files, the search options, the inputs of a search;
+* fallsweep.inverse.proposal: the methods, the prior, the CEM proposals, importance weights;
+* fallsweep.inverse.posterior: ranking, the ABC posterior and credible intervals;
+* fallsweep.inverse.search: the search loop (devices, Ray, rounds, run record).
 
-The public names are loaded lazily, so importing the observation module stays cheap."""
+The fall-mode rules (which parameters act in which mode) are fallsweep.space.modes.  The
+public names are loaded lazily, so importing the observation module stays cheap."""
 
 _EXPORTS = {
     "Observation": "fallsweep.inverse.observation",
@@ -12,7 +16,8 @@ _EXPORTS = {
     "inverse_search": "fallsweep.inverse.search",
     "InverseResult": "fallsweep.inverse.search",
     "evaluate": "fallsweep.inverse.search",
-    "load_case": "fallsweep.inverse.search",
+    "load_case": "fallsweep.inverse.case",
+    "Case": "fallsweep.inverse.case",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -1,7 +1,7 @@
 """Discrepancy between simulated falls and an observation: a negative log-likelihood up to a
 constant, term by term.
 
-Definition (one row per simulated fall of the results table, fallsweep.sweep.results_frame)::
+Definition (one row per simulated fall of the results table, fallsweep.results.results_frame)::
 
     D = sum over continuous terms  ((sim - obs) / sd)^2
       + sum over categorical terms  -2 log( P(obs | sim) / P(obs | sim = obs) )
@@ -44,7 +44,9 @@ import numpy as np
 import pandas as pd
 
 from fallsweep.body.segments import SEGMENTS
-from fallsweep.inverse.observation import OBSERVABLE_LABELS, Observation
+from fallsweep.errors import fail
+from fallsweep.inverse.observation import (OBSERVABLE_LABELS, Observation, mirror_dof,
+                                           mirror_segment)
 
 __all__ = ["discrepancy", "categorical_penalty", "MISSING_TERM"]
 
@@ -70,7 +72,7 @@ def _terms(results: pd.DataFrame, obs: Observation, datum_x) -> tuple[dict, dict
 
     def col(name):
         if name not in results.columns:
-            raise ValueError(f"{name}: column missing from the results table")
+            fail(name, "column missing from the results table")
         return results[name].to_numpy()
 
     for seg, lm in obs.positions.items():
@@ -121,8 +123,8 @@ def discrepancy(results: pd.DataFrame, observation: Observation, *,
         if datum_x_m is None and "param.platform_edge_x_m" in results.columns:
             datum_x_m = results["param.platform_edge_x_m"].to_numpy(float)
         if datum_x_m is None:
-            raise ValueError("observation.datum: \"platform_edge\" needs the edge x "
-                             "(environment.platform_edge_x_m)")
+            fail("observation.datum", "\"platform_edge\" needs the edge x "
+                                      "(environment.platform_edge_x_m)")
         datum_x = np.asarray(datum_x_m, float)
     out = _frame(*_terms(results, observation, datum_x), results.index)
     if not unknown_facing:
@@ -141,8 +143,6 @@ def discrepancy(results: pd.DataFrame, observation: Observation, *,
 def _aligned(ours, theirs) -> list[str]:
     """For each of our columns, the mirrored observation's column of the same evidence item
     (its segment or DoF name mirrored), so a term keeps the name of what was observed."""
-    from fallsweep.inverse.observation import mirror_dof, mirror_segment
-
     theirs = set(theirs)
     out = []
     for c in ours:

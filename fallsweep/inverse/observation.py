@@ -49,7 +49,8 @@ File format (TOML, or the same keys in JSON); in a case file the same table is
     segment = "r_lower_arm"
     confidence = 0.6
 
-Malformed or impossible input raises ValueError with one line starting with the field, e.g.
+Malformed or impossible input raises fallsweep.errors.InputError (a ValueError) with one line
+starting with the field, e.g.
 ``positions.head.sd_m: expected a positive number, got -0.1``.  A position below the floor
 by more than FLOOR_TOLERANCE_M (0.3 m), an unknown segment, DoF or label are refused.
 
@@ -58,7 +59,6 @@ Pure Python; never imports JAX or MuJoCo.
 
 from __future__ import annotations
 
-import difflib
 import json
 import math
 import tomllib
@@ -69,6 +69,7 @@ from typing import Any
 
 from fallsweep.body.joints import DOF_NAMES
 from fallsweep.body.segments import SEGMENTS
+from fallsweep.errors import InputError, fail, suggest
 
 __all__ = ["Observation", "Landmark", "Measure", "Label", "HeadImpact", "FirstImpact",
            "LANDMARK_ALIASES", "OBSERVABLE_LABELS", "FLOOR_TOLERANCE_M", "DEFAULT_CONFIDENCE",
@@ -88,65 +89,60 @@ _AXES = ("x", "y", "z")
 _MIDLINE_SIGN_FLIP = ("_lateral", "_twist")
 
 
-def _fail(key: str, msg: str):
-    raise ValueError(f"{key}: {msg}")
-
-
 def _suggest(name: str, choices) -> str:
-    close = difflib.get_close_matches(str(name), list(choices), n=1, cutoff=0.6)
-    return f"; did you mean {close[0]}?" if close else ""
+    return suggest(name, choices, cutoff=0.6)
 
 
 def _number(key: str, v) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        _fail(key, f"expected a number, got {v!r}")
+        fail(key, f"expected a number, got {v!r}")
     v = float(v)
     if not math.isfinite(v):
-        _fail(key, f"{v!r} is not finite")
+        fail(key, f"{v!r} is not finite")
     return v
 
 
 def _positive(key: str, v) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-        _fail(key, f"expected a positive number, got {v!r}")
+        fail(key, f"expected a positive number, got {v!r}")
     return float(v)
 
 
 def _confidence(key: str, v, n_categories: int) -> float:
     """A probability in (1/K, 1): at chance level or below a mismatch would not cost anything."""
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        _fail(key, f"expected a probability, got {v!r}")
+        fail(key, f"expected a probability, got {v!r}")
     v = float(v)
     if not 0.0 < v < 1.0:
-        _fail(key, f"{v:g} must be strictly between 0 and 1 (1 would make a mismatch "
-                   f"infinitely unlikely)")
+        fail(key, f"{v:g} must be strictly between 0 and 1 (1 would make a mismatch "
+                  f"infinitely unlikely)")
     if v <= 1.0 / n_categories:
-        _fail(key, f"{v:g} is not above chance (1/{n_categories} = {1.0 / n_categories:.3g})")
+        fail(key, f"{v:g} is not above chance (1/{n_categories} = {1.0 / n_categories:.3g})")
     return v
 
 
 def _table(key: str, v) -> Mapping:
     if not isinstance(v, Mapping):
-        _fail(key, f"expected a table, got {v!r}")
+        fail(key, f"expected a table, got {v!r}")
     return v
 
 
 def _keys(key: str, raw: Mapping, allowed) -> None:
     for k in raw:
         if k not in allowed:
-            _fail(f"{key}.{k}" if key else k,
-                  f"unknown key; allowed: {', '.join(allowed)}{_suggest(k, allowed)}")
+            fail(f"{key}.{k}" if key else k,
+                 f"unknown key; allowed: {', '.join(allowed)}{_suggest(k, allowed)}")
 
 
 def _segment(key: str, name) -> str:
     if not isinstance(name, str):
-        _fail(key, f"expected a segment name, got {name!r}")
+        fail(key, f"expected a segment name, got {name!r}")
     if name in LANDMARK_ALIASES:
         return LANDMARK_ALIASES[name]
     if name not in SEGMENTS:
         hint = _suggest(name, (*SEGMENTS, *LANDMARK_ALIASES))
-        _fail(key, f"unknown segment {name!r}; segments: {', '.join(SEGMENTS)} (aliases: "
-                   f"{', '.join(LANDMARK_ALIASES)}){hint}")
+        fail(key, f"unknown segment {name!r}; segments: {', '.join(SEGMENTS)} (aliases: "
+                  f"{', '.join(LANDMARK_ALIASES)}){hint}")
     return name
 
 
@@ -223,19 +219,19 @@ def _parse_landmark(key: str, name, raw) -> Landmark:
     vals = {a: (None if raw.get(f"{a}_m") is None else _number(f"{key}.{a}_m", raw[f"{a}_m"]))
             for a in _AXES}
     if all(v is None for v in vals.values()):
-        _fail(key, "give at least one of x_m, y_m, z_m")
+        fail(key, "give at least one of x_m, y_m, z_m")
     if "sd_m" not in raw:
-        _fail(f"{key}.sd_m", "missing: every measurement needs its standard deviation")
+        fail(f"{key}.sd_m", "missing: every measurement needs its standard deviation")
     sd = raw["sd_m"]
     if isinstance(sd, (list, tuple)):
         if len(sd) != 3:
-            _fail(f"{key}.sd_m", f"expected one number or [sd_x, sd_y, sd_z], got {sd!r}")
+            fail(f"{key}.sd_m", f"expected one number or [sd_x, sd_y, sd_z], got {sd!r}")
         sds = tuple(_positive(f"{key}.sd_m[{i}]", s) for i, s in enumerate(sd))
     else:
         sds = (_positive(f"{key}.sd_m", sd),) * 3
     if vals["z"] is not None and vals["z"] < -FLOOR_TOLERANCE_M:
-        _fail(f"{key}.z_m", f"{vals['z']:g} m is more than {FLOOR_TOLERANCE_M:g} m below the "
-                            f"floor (z = 0)")
+        fail(f"{key}.z_m", f"{vals['z']:g} m is more than {FLOOR_TOLERANCE_M:g} m below the "
+                           f"floor (z = 0)")
     return Landmark(seg, vals["x"], vals["y"], vals["z"], sds)
 
 
@@ -245,9 +241,9 @@ def _parse_measure(key: str, raw, value_key: str, sd_key: str) -> Measure:
     raw = _table(key, raw)
     _keys(key, raw, (value_key, sd_key))
     if value_key not in raw:
-        _fail(f"{key}.{value_key}", "missing")
+        fail(f"{key}.{value_key}", "missing")
     if sd_key not in raw:
-        _fail(f"{key}.{sd_key}", "missing: every measurement needs its standard deviation")
+        fail(f"{key}.{sd_key}", "missing: every measurement needs its standard deviation")
     return Measure(_number(f"{key}.{value_key}", raw[value_key]),
                    _positive(f"{key}.{sd_key}", raw[sd_key]))
 
@@ -261,8 +257,8 @@ def _parse_label(key: str, raw) -> Label:
     _keys(key, raw, ("value", "confidence"))
     v = raw.get("value")
     if v not in OBSERVABLE_LABELS:
-        _fail(f"{key}.value", f"unknown label {v!r}; allowed: {', '.join(OBSERVABLE_LABELS)}"
-                              f"{_suggest(v, OBSERVABLE_LABELS)}")
+        fail(f"{key}.value", f"unknown label {v!r}; allowed: {', '.join(OBSERVABLE_LABELS)}"
+                             f"{_suggest(v, OBSERVABLE_LABELS)}")
     c = _confidence(f"{key}.confidence", raw.get("confidence", DEFAULT_CONFIDENCE),
                     len(OBSERVABLE_LABELS))
     return Label(v, c)
@@ -276,9 +272,9 @@ def _parse_head_impact(key: str, raw) -> HeadImpact:
     _keys(key, raw, ("present", "threshold_N", "confidence"))
     p = raw.get("present")
     if not isinstance(p, bool):
-        _fail(f"{key}.present", f"expected true or false, got {p!r}")
+        fail(f"{key}.present", f"expected true or false, got {p!r}")
     if "threshold_N" not in raw:
-        _fail(f"{key}.threshold_N", "missing: the peak head force that counts as an impact")
+        fail(f"{key}.threshold_N", "missing: the peak head force that counts as an impact")
     conf = _confidence(f"{key}.confidence", raw.get("confidence", DEFAULT_CONFIDENCE), 2)
     return HeadImpact(p, _positive(f"{key}.threshold_N", raw["threshold_N"]), conf)
 
@@ -297,10 +293,10 @@ def _parse_first_impact(key: str, raw) -> FirstImpact:
 
 def _dof(key: str, name) -> str:
     if not isinstance(name, str):
-        _fail(key, f"expected a DoF name, got {name!r}")
+        fail(key, f"expected a DoF name, got {name!r}")
     base = name[:-4] if name.endswith("_deg") else name
     if base not in DOF_NAMES:
-        _fail(key, f"unknown DoF {name!r}{_suggest(base, DOF_NAMES)} (fallsweep.body.joints)")
+        fail(key, f"unknown DoF {name!r}{_suggest(base, DOF_NAMES)} (fallsweep.body.joints)")
     return base
 
 
@@ -329,27 +325,27 @@ class Observation:
         pre = self._prefix
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         if self.datum not in DATUMS:
-            _fail(f"{pre}datum", f"{self.datum!r} is not allowed; allowed: {', '.join(DATUMS)}")
+            fail(f"{pre}datum", f"{self.datum!r} is not allowed; allowed: {', '.join(DATUMS)}")
         if not isinstance(self.note, str):
-            _fail(f"{pre}note", f"expected a string, got {self.note!r}")
+            fail(f"{pre}note", f"expected a string, got {self.note!r}")
         pos = {}
         for name, raw in _table(f"{pre}positions", self.positions).items():
             lm = _parse_landmark(f"{pre}positions.{name}", name, raw)
             if lm.segment in pos:
-                _fail(f"{pre}positions.{name}", f"{lm.segment} is given twice")
+                fail(f"{pre}positions.{name}", f"{lm.segment} is given twice")
             pos[lm.segment] = lm
         set_("positions", pos)
         joints = {}
         for name, raw in _table(f"{pre}joints", self.joints).items():
             dof = _dof(f"{pre}joints.{name}", name)
             if dof in joints:
-                _fail(f"{pre}joints.{name}", f"{dof} is given twice")
+                fail(f"{pre}joints.{name}", f"{dof} is given twice")
             joints[dof] = _parse_measure(f"{pre}joints.{name}", raw, "angle_deg", "sd_deg")
         set_("joints", joints)
         landing = {}
         for name, raw in _table(f"{pre}landing", self.landing).items():
             if name not in ("head", "pelvis"):
-                _fail(f"{pre}landing.{name}", "unknown landmark; allowed: head, pelvis")
+                fail(f"{pre}landing.{name}", "unknown landmark; allowed: head, pelvis")
             landing[name] = _parse_measure(f"{pre}landing.{name}", raw, "distance_m", "sd_m")
         set_("landing", landing)
         if self.label is not None:
@@ -359,8 +355,8 @@ class Observation:
         if self.first_impact is not None:
             set_("first_impact", _parse_first_impact(f"{pre}first_impact", self.first_impact))
         if not (pos or joints or landing or self.label or self.head_impact or self.first_impact):
-            _fail(pre.rstrip(".") or "observation", "nothing observed: give at least one of "
-                  "positions, label, joints, landing, head_impact, first_impact")
+            fail(pre.rstrip(".") or "observation", "nothing observed: give at least one of "
+                 "positions, label, joints, landing, head_impact, first_impact")
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -380,12 +376,12 @@ class Observation:
         try:
             text = p.read_bytes()
         except OSError as exc:
-            raise ValueError(f"{p}: cannot read ({exc.strerror})") from None
+            raise InputError(f"{p}: cannot read ({exc.strerror})") from None
         try:
             raw = json.loads(text) if p.suffix.lower() == ".json" else tomllib.loads(text.decode())
         except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             kind = "JSON" if p.suffix.lower() == ".json" else "TOML"
-            raise ValueError(f"{p}: not valid {kind} ({exc})") from None
+            raise InputError(f"{p}: not valid {kind} ({exc})") from None
         if isinstance(raw, Mapping) and isinstance(raw.get("observation"), Mapping):
             return cls.from_dict(raw["observation"], prefix="observation.")
         return cls.from_dict(raw)
@@ -397,7 +393,7 @@ class Observation:
                     head_impact_confidence: float = DEFAULT_CONFIDENCE,
                     first_impact_confidence: float | None = None, note: str = "") -> "Observation":
         """The observation an investigator would make of a simulated fall (one row of the
-        results table, fallsweep.sweep.results_frame): the final world positions of
+        results table, fallsweep.results.results_frame): the final world positions of
         ``landmarks`` on ``axes``, and optionally its label, head impact and first impact.
         Used to build synthetic cases from a known initial condition."""
         pos = {}

@@ -1,7 +1,9 @@
 """Sampling plans over a parameter space: the table of falls a sweep simulates.
 
 ``sample(space_specs, plan, n_samples, seed)`` returns one row per fall with ``sample_id``
-(0..N-1) and one column per parameter of the space (fixed parameters as constant columns).
+(0..N-1) and one column per parameter of the space (fixed parameters as constant columns),
+the fall-mode rules applied (fallsweep.space.modes: the parameters a row's ``mode`` switches
+off hold their defaults), so the table is the falls simulated.
 
 Plans
 -----
@@ -29,7 +31,10 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-from fallsweep.config import ConfigError, parameter, spec_kind, validate_space
+from fallsweep.errors import fail
+from fallsweep.space.modes import apply_mode_semantics
+from fallsweep.space.registry import parameter
+from fallsweep.space.specs import spec_kind, validate_space
 
 __all__ = ["sample", "PLANS", "grid_size"]
 
@@ -106,9 +111,10 @@ def sample(space_specs: Mapping, plan: str = "random", n_samples: int | None = N
 
     space_specs: raw or canonical specs ({name: spec}, e.g. ``SweepConfig.space``).
     n_samples: rows for random/sobol/lhs (required there); ignored by grid.
-    Deterministic given ``seed``.  Raises ConfigError (one line naming the key)."""
+    Deterministic given ``seed``.  The mode rules (fallsweep.space.modes) are applied.
+    Raises fallsweep.errors.InputError (one line naming the key)."""
     if plan not in PLANS:
-        raise ConfigError(f"plan: {plan!r} is not allowed; allowed: {', '.join(PLANS)}")
+        fail("plan", f"{plan!r} is not allowed; allowed: {', '.join(PLANS)}")
     specs = _canonical(space_specs, plan, rom_set)
     names = list(specs)
     if plan == "grid":
@@ -119,10 +125,10 @@ def sample(space_specs: Mapping, plan: str = "random", n_samples: int | None = N
     else:
         if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) \
                 or n_samples < 1:
-            raise ConfigError(f"n_samples: expected an integer >= 1 for plan = \"{plan}\", "
-                              f"got {n_samples!r}")
+            fail("n_samples", f"expected an integer >= 1 for plan = \"{plan}\", "
+                 f"got {n_samples!r}")
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ConfigError(f"seed: expected an integer >= 0, got {seed!r}")
+            fail("seed", f"expected an integer >= 0, got {seed!r}")
         n = int(n_samples)
         random_dims = sorted(k for k in names if spec_kind(specs[k]) != "fixed")
         u = _unit_points(plan, n, len(random_dims), int(seed))
@@ -136,4 +142,4 @@ def sample(space_specs: Mapping, plan: str = "random", n_samples: int | None = N
     for k in names:
         p = parameter(k, rom_set)
         out[k] = np.asarray(cols[k], dtype=object if p.categorical else float)
-    return pd.DataFrame(out)
+    return apply_mode_semantics(pd.DataFrame(out), copy=False)

@@ -1,0 +1,77 @@
+"""The fall modes: which parameters act in which mode.
+
+The space format has no conditional parameters.  A ``mode`` label (a categorical parameter)
+is sampled like any other, together with every other parameter, and the rules below switch
+off the parameters the mode excludes by giving them their default (fallsweep.space.registry),
+the value that means "off" to the physics:
+
+* ``walk_off``: walks off the edge: no push (every ``push_*`` parameter: force 0 N, azimuth,
+  elevation, segment, height and timing at their defaults) and no vertical launch
+  (``vz_mps`` = 0);
+* ``jump``: launches itself: no push (every ``push_*`` parameter, as for walk_off);
+* ``push``: stands still and is pushed: no own motion (every initial root velocity, linear
+  ``vx_mps``, ``vy_mps``, ``vz_mps`` and angular ``wx_radps``, ``wy_radps``, ``wz_radps``,
+  is 0).
+
+Any other label (``slip``, ``backward``, ...) switches nothing off.  The rules are applied
+where the falls are made: by fallsweep.space.sample (so ``fallsweep run`` simulates the same
+falls as ``fallsweep inverse``), by the inverse search for its proposals, and by the replay of
+an inverse table; a row's ``param.*`` columns hold the values simulated.  A switched-off
+parameter carries no information about itself: the inverse search's refits, weights and
+intervals use only the rows where it acts (:func:`active_mask`).  Only the columns present
+are changed: an absent parameter already takes its default.
+
+Pure NumPy/pandas.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from fallsweep.space.registry import PARAMETERS
+
+__all__ = ["MODE_INACTIVE", "PUSH_PARAMETERS", "LAUNCH_VELOCITIES", "apply_mode_semantics",
+           "active_mask", "inactive_in"]
+
+#: every parameter of the external push
+PUSH_PARAMETERS: tuple[str, ...] = tuple(n for n in PARAMETERS if n.startswith("push_"))
+#: every initial root velocity, linear and angular
+LAUNCH_VELOCITIES: tuple[str, ...] = ("vx_mps", "vy_mps", "vz_mps",
+                                      "wx_radps", "wy_radps", "wz_radps")
+
+#: mode label -> parameters it switches off (set to their default); see the module docstring
+MODE_INACTIVE: dict[str, tuple[str, ...]] = {
+    "walk_off": PUSH_PARAMETERS + ("vz_mps",),
+    "push": LAUNCH_VELOCITIES,
+    "jump": PUSH_PARAMETERS,
+}
+
+
+def inactive_in(mode: str) -> tuple[str, ...]:
+    """The parameters the mode label ``mode`` switches off (none for a label no rule names)."""
+    return MODE_INACTIVE.get(str(mode), ())
+
+
+def apply_mode_semantics(params: pd.DataFrame, copy: bool = True) -> pd.DataFrame:
+    """A copy of ``params`` (one row per fall, parameter names as columns) in which the
+    parameters each row's ``mode`` switches off (MODE_INACTIVE) hold their defaults
+    (``copy=False``: ``params`` itself, changed in place)."""
+    out = params.copy() if copy else params
+    if "mode" not in out.columns:
+        return out
+    mode = out["mode"].astype(str).to_numpy()
+    for label, names in MODE_INACTIVE.items():
+        rows = mode == label
+        if rows.any():
+            for name in names:
+                if name in out.columns:
+                    out.loc[rows, name] = PARAMETERS[name].default
+    return out
+
+
+def active_mask(modes, name: str) -> np.ndarray:
+    """(n,) bool: the rows (given by their mode labels) in which parameter ``name`` acts."""
+    modes = np.asarray(modes, dtype=object).astype(str)
+    off = [m for m, names in MODE_INACTIVE.items() if name in names]
+    return ~np.isin(modes, off)

@@ -1,0 +1,139 @@
+"""The registry of sweepable parameters: name, unit, physical bounds, meaning and default.
+
+A parameter's name carries its unit suffix (``push_force_N``, ``pitch_deg``).  The fixed
+parameters are :data:`PARAMETERS`; the ``joint.<dof>_deg`` and ``drive.<dof>_deg`` families
+(:data:`PARAMETER_FAMILIES`) have one member per DoF of fallsweep.body.joints and take their
+bounds from the DoF's range of motion (seed Table 3) in the configured ``simulation.rom_set``.
+
+Default: the value a fall gets for a parameter absent from its row (and the value a fall mode
+that switches the parameter off gives it, fallsweep.space.modes).  :data:`DEFAULTS` collects
+them for the parameters whose default is the registry's own; the others take theirs from the
+config (``default_from``: the scene's platform, the subject) or act only as a label (``mode``).
+
+Pure Python (stdlib + the pure-Python DoF and segment tables).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from fallsweep.body.joints import DOFS, DOF_NAMES
+from fallsweep.body.segments import SEGMENTS
+
+__all__ = ["Param", "PARAMETERS", "PARAMETER_FAMILIES", "DEFAULTS", "parameter",
+           "parameter_names"]
+
+
+@dataclass(frozen=True)
+class Param:
+    """A sweepable parameter: unit, physical bounds (inclusive unless ``lo_open``), meaning and
+    default.
+
+    categorical parameters take strings; ``choices`` empty means free labels.  default: the
+    value of the parameter when a fall's row does not give it (None with ``default_from``: the
+    config key it comes from; friction None: the contact law's own coefficient).  label_only:
+    the parameter only labels the fall and acts through the mode rules (``mode``)."""
+
+    name: str
+    unit: str
+    lo: float
+    hi: float
+    doc: str
+    lo_open: bool = False
+    categorical: bool = False
+    choices: tuple[str, ...] = ()
+    default: Any = None
+    default_from: str = ""
+    label_only: bool = False
+
+
+def _p(name, unit, lo, hi, doc, default=0.0, **kw) -> Param:
+    return Param(name, unit, float(lo), float(hi), doc, default=default, **kw)
+
+
+#: The fixed sweepable parameters (the joint./drive. families are in PARAMETER_FAMILIES).
+PARAMETERS: dict[str, Param] = {p.name: p for p in (
+    _p("root_height_offset_m", "m", -0.5, 2.0,
+       "vertical offset of the whole body from standing on its support (>0 starts airborne)"),
+    _p("pitch_deg", "deg", -180, 180,
+       "initial rotation of the whole body about world y (right-hand rule: + leans it "
+       "forward, toward +x)"),
+    _p("roll_deg", "deg", -180, 180, "initial rotation of the whole body about world x"),
+    _p("yaw_deg", "deg", -180, 180, "initial heading about world z (0 = facing +x)"),
+    _p("vx_mps", "m/s", -10, 10, "initial root linear velocity, world x (forward)"),
+    _p("vy_mps", "m/s", -10, 10, "initial root linear velocity, world y (to the left)"),
+    _p("vz_mps", "m/s", -10, 10, "initial root linear velocity, world z (up)"),
+    _p("wx_radps", "rad/s", -20, 20, "initial root angular velocity about world x"),
+    _p("wy_radps", "rad/s", -20, 20,
+       "initial root angular velocity about world y (+ = pitching forward)"),
+    _p("wz_radps", "rad/s", -20, 20, "initial root angular velocity about world z"),
+    _p("push_force_N", "N", 0, 20000, "magnitude of the external push"),
+    _p("push_azimuth_deg", "deg", -360, 360,
+       "push direction in the horizontal plane, 0 = +x (forward), 90 = +y (to the left)"),
+    _p("push_elevation_deg", "deg", -90, 90, "push direction above the horizontal plane"),
+    Param("push_segment", "", 0.0, 0.0, "segment the push acts on (fallsweep.body.segments)",
+          categorical=True, choices=SEGMENTS, default="upper_torso"),
+    _p("push_height_frac", "", 0, 1,
+       "push point along the segment, 0 = proximal joint, 1 = distal end", default=0.5),
+    _p("push_t0_s", "s", 0, 30, "push onset time (must fall inside simulation.duration_s)"),
+    _p("push_duration_s", "s", 0, 5, "push duration (rectangular pulse)"),
+    _p("drive_duration_s", "s", 0, 5,
+       "duration of the prescribed set-up motion toward the drive.* targets, then released"),
+    _p("platform_height_m", "m", 0, 100, "platform top above the floor", lo_open=True,
+       default=None, default_from="environment.platform_height_m"),
+    _p("platform_edge_x_m", "m", -10, 10, "x of the platform's front edge", default=None,
+       default_from="environment.platform_edge_x_m"),
+    _p("friction", "", 0, 2, "Coulomb friction coefficient body-environment (default: the "
+       "environment contact law's, fallsweep.body.contacts)", default=None),
+    _p("ground_stiffness_scale", "", 0.1, 10,
+       "factor on the environment contact stiffness (49 CFR 572.32 head-drop fit = 1)",
+       default=1.0),
+    _p("stature_m", "m", 1.0, 2.2, "subject stature", default=None,
+       default_from="subject.stature_m"),
+    _p("mass_kg", "kg", 20, 200, "subject body mass", default=None,
+       default_from="subject.mass_kg"),
+    Param("mode", "", 0.0, 0.0,
+          "label of the fall mode (free strings, e.g. slip, walk_off, jump, push); the mode "
+          "rules of fallsweep.space.modes switch off what the mode excludes",
+          categorical=True, label_only=True),
+)}
+
+#: Families of parameters with one member per DoF: prefix -> description.  Members are named
+#: ``<prefix>.<dof name>_deg`` for the 26 DoF names of fallsweep.body.joints.DOF_NAMES; absent,
+#: a joint starts at 0 deg and a DoF is not driven.
+PARAMETER_FAMILIES: dict[str, str] = {
+    "joint": "initial angle of the DoF (deg); bounds = its ROM in simulation.rom_set",
+    "drive": "target angle of the prescribed set-up motion (deg); bounds = its ROM",
+}
+
+#: parameter -> default, for every fixed parameter whose default is the registry's own (the
+#: physics inputs a row may leave out; fallsweep.scenario reads them); friction None = the
+#: contact law's coefficient.
+DEFAULTS: dict[str, Any] = {n: p.default for n, p in PARAMETERS.items()
+                            if not (p.default_from or p.label_only)}
+
+_DOF = {d.name: d for d in DOFS}
+
+
+def parameter(name: str, rom_set: str = "seed") -> Param | None:
+    """The registered parameter ``name`` (with the ROM of ``rom_set`` for joint./drive.), or
+    None when the name is not registered."""
+    if name in PARAMETERS:
+        return PARAMETERS[name]
+    prefix, dot, rest = name.partition(".")
+    if dot and prefix in PARAMETER_FAMILIES and rest.endswith("_deg") and rest[:-4] in _DOF:
+        d = _DOF[rest[:-4]]
+        lo, hi = d.rom_deg if rom_set == "seed" else d.rom_restricted_deg
+        what = "initial angle" if prefix == "joint" else "set-up motion target"
+        return Param(name, "deg", float(lo), float(hi), f"{what} of {d.name} ({d.source})",
+                     default=0.0 if prefix == "joint" else None)
+    return None
+
+
+def parameter_names() -> list[str]:
+    """Every registered name: the fixed parameters, then each family's members."""
+    names = list(PARAMETERS)
+    for prefix in PARAMETER_FAMILIES:
+        names += [f"{prefix}.{n}_deg" for n in DOF_NAMES]
+    return names

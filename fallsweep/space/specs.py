@@ -1,0 +1,215 @@
+"""The spec grammar of a ``space`` table: what a parameter's entry may say, checked once.
+
+A spec is one of::
+
+    name = 300                                  # fixed (a number, or a string if categorical)
+    name = { values = [100, 200, 300] }         # levels (numbers or strings)
+    name = { grid = [lo, hi, n] }               # n evenly spaced levels (numpy.linspace)
+    name = { range = [lo, hi] }                 # uniform (dist = "uniform" may be written)
+    name = { dist = "normal", mean = m, sd = s }            # kept inside the parameter's bounds
+    name = { dist = "truncnormal", mean = m, sd = s, range = [lo, hi] }
+
+:func:`validate_space` checks every entry against the parameter registry
+(fallsweep.space.registry: name, unit, bounds) and returns the canonical specs; anything wrong
+raises fallsweep.errors.InputError whose one-line message starts with the dotted key, e.g.
+``space.push_force_N.range: upper bound 1e7 exceeds the allowed 0-20000 N``.
+:func:`check_value` is the one check of a single parameter value (the config's scene and
+subject keys that are also parameters, e.g. ``environment.platform_height_m``, use it too).
+Pure Python.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from fallsweep.body.joints import DOF_NAMES
+from fallsweep.errors import allowed, check_number, fail, is_number, num, suggest
+from fallsweep.space.registry import PARAMETER_FAMILIES, Param, parameter, parameter_names
+
+__all__ = ["SPEC_KEYS", "DISTS", "NORMAL_SD_MARGIN", "spec_kind", "spec_support",
+           "validate_space", "check_value", "check_spec", "flatten_space"]
+
+SPEC_KEYS = ("value", "values", "range", "dist", "mean", "sd", "grid")
+DISTS = ("uniform", "normal", "truncnormal")
+#: normal specs must keep mean +- this many sd inside the parameter's bounds (samples are
+#: truncated at the bounds; at 4 sd that cuts < 1e-4 of the mass).
+NORMAL_SD_MARGIN = 4.0
+
+
+def spec_kind(spec: Mapping) -> str:
+    """Kind of a validated (canonical) spec: fixed, values, grid, uniform, normal, truncnormal."""
+    if "value" in spec:
+        return "fixed"
+    if "values" in spec:
+        return "values"
+    if "grid" in spec:
+        return "grid"
+    return spec["dist"]
+
+
+def flatten_space(raw) -> dict:
+    """``space.joint.<dof>_deg`` written as a nested TOML table -> flat ``joint.<dof>_deg``."""
+    if not isinstance(raw, Mapping):
+        fail("space", f"expected a table of parameter specs, got {raw!r}")
+    out = {}
+    for k, v in raw.items():
+        if k in PARAMETER_FAMILIES and isinstance(v, Mapping) and not (set(v) & set(SPEC_KEYS)):
+            for sub, spec in v.items():
+                out[f"{k}.{sub}"] = spec
+        else:
+            out[k] = v
+    return out
+
+
+def _check_categorical(key: str, p: Param, v) -> str:
+    if not isinstance(v, str):
+        fail(key, f"{p.name} is categorical; expected a string, got {v!r}")
+    if p.choices and v not in p.choices:
+        fail(key, f"{v!r} is not allowed; allowed: {', '.join(p.choices)}"
+                  f"{suggest(v, p.choices)}")
+    return v
+
+
+def check_value(key: str, p: Param, v, what: str | None = None):
+    """One value of parameter ``p``: a string of its choices if categorical, else a finite
+    number within its bounds (returned as float)."""
+    if p.categorical:
+        return _check_categorical(key, p, v)
+    return check_number(key, v, p.lo, p.hi, p.unit, p.lo_open, what)
+
+
+def check_spec(key: str, p: Param, spec) -> dict:
+    """Validate one spec; return its canonical form (floats for numeric parameters)."""
+    if not isinstance(spec, Mapping):
+        if isinstance(spec, (list, tuple)):
+            fail(key, "a list needs a key: write {values = [...]} or {range = [lo, hi]}")
+        return {"value": check_value(key, p, spec)}
+    for k in spec:
+        if k not in SPEC_KEYS:
+            fail(f"{key}.{k}", f"unknown spec key; allowed: {', '.join(SPEC_KEYS)}"
+                               f"{suggest(k, SPEC_KEYS)}")
+    given = set(spec)
+    heads = [k for k in ("value", "values", "grid") if k in given]
+    if len(heads) > 1 or (heads and given & {"range", "dist", "mean", "sd"}):
+        fail(key, f"give one of value, values, grid or a distribution; got "
+                  f"{' and '.join(sorted(given))}")
+    if p.categorical and not given <= {"value", "values"}:
+        fail(key, f"{p.name} is categorical; use a string or {{values = [...]}}")
+    if "value" in spec:
+        return check_spec(f"{key}.value", p, spec["value"])
+    if "values" in spec:
+        vals = spec["values"]
+        if not isinstance(vals, (list, tuple)) or not vals:
+            fail(f"{key}.values", f"expected a non-empty list, got {vals!r}")
+        out = [check_value(f"{key}.values[{i}]", p, v) for i, v in enumerate(vals)]
+        if len(set(out)) != len(out):
+            fail(f"{key}.values", "contains duplicates")
+        return {"values": out}
+    if "grid" in spec:
+        g = spec["grid"]
+        if not isinstance(g, (list, tuple)) or len(g) != 3:
+            fail(f"{key}.grid", f"expected [lo, hi, n], got {g!r}")
+        lo = check_value(f"{key}.grid", p, g[0], "lower bound")
+        hi = check_value(f"{key}.grid", p, g[1], "upper bound")
+        n = g[2]
+        if isinstance(n, bool) or not isinstance(n, int) or not 2 <= n <= 1_000_000:
+            fail(f"{key}.grid", f"n = {n!r} must be an integer from 2 to 1000000")
+        if not lo < hi:
+            fail(f"{key}.grid", f"lower bound {num(lo)} is not below upper bound {num(hi)}")
+        return {"grid": [lo, hi, n]}
+    dist = spec.get("dist", "uniform" if "range" in spec else None)
+    if dist is None:
+        fail(key, "expected a number, {values = [...]}, {grid = [lo, hi, n]}, "
+                  "{range = [lo, hi]} or {dist = ..., ...}")
+    if dist not in DISTS:
+        fail(f"{key}.dist", f"{dist!r} is not allowed; allowed: {', '.join(DISTS)}"
+                            f"{suggest(str(dist), DISTS)}")
+    need = {"uniform": {"range"}, "normal": {"mean", "sd"},
+            "truncnormal": {"mean", "sd", "range"}}[dist]
+    have = given - {"dist"}
+    if need - have:
+        fail(key, f"dist = \"{dist}\" needs {', '.join(sorted(need - have))}")
+    if have - need:
+        extra = ', '.join(sorted(have - need))
+        hint = "; use dist = \"truncnormal\" for a bounded normal" if dist == "normal" else ""
+        fail(key, f"dist = \"{dist}\" does not take {extra}{hint}")
+    out: dict[str, Any] = {"dist": dist}
+    if "range" in need:
+        r = spec["range"]
+        if not isinstance(r, (list, tuple)) or len(r) != 2:
+            fail(f"{key}.range", f"expected [lo, hi], got {r!r}")
+        lo = check_value(f"{key}.range", p, r[0], "lower bound")
+        hi = check_value(f"{key}.range", p, r[1], "upper bound")
+        if not lo < hi:
+            fail(f"{key}.range", f"lower bound {num(lo)} is not below upper bound {num(hi)}")
+        out["range"] = [lo, hi]
+    if "mean" in need:
+        m = spec["mean"]
+        if not is_number(m) or not math.isfinite(m):
+            fail(f"{key}.mean", f"expected a finite number, got {m!r}")
+        sd = spec["sd"]
+        if not is_number(sd) or not math.isfinite(sd) or sd <= 0:
+            fail(f"{key}.sd", f"expected a positive number, got {sd!r}")
+        m, sd = float(m), float(sd)
+        if dist == "normal":
+            check_value(f"{key}.mean", p, m)
+            a, b = m - NORMAL_SD_MARGIN * sd, m + NORMAL_SD_MARGIN * sd
+            if a < p.lo or b > p.hi:
+                fail(key, f"mean {num(m)} +- {NORMAL_SD_MARGIN:g} sd spans {num(a)} to "
+                          f"{num(b)}, beyond the allowed {allowed(p.lo, p.hi, p.unit)}; "
+                          f"use dist = \"truncnormal\" with a range")
+        out["mean"], out["sd"] = m, sd
+    return out
+
+
+def spec_support(spec: Mapping, p: Param) -> tuple[float, float]:
+    """Smallest and largest value a canonical numeric spec can produce."""
+    k = spec_kind(spec)
+    if k == "fixed":
+        return spec["value"], spec["value"]
+    if k == "values":
+        return min(spec["values"]), max(spec["values"])
+    if k == "grid":
+        return spec["grid"][0], spec["grid"][1]
+    if k == "normal":
+        return max(p.lo, spec["mean"] - NORMAL_SD_MARGIN * spec["sd"]), \
+            min(p.hi, spec["mean"] + NORMAL_SD_MARGIN * spec["sd"])
+    return tuple(spec["range"])
+
+
+def validate_space(raw, plan: str = "random", rom_set: str = "seed",
+                   duration_s: float | None = None) -> dict[str, dict]:
+    """Validate a ``space`` table; returns {parameter name: canonical spec} in the given order.
+
+    Canonical specs: {"value": v}, {"values": [...]}, {"grid": [lo, hi, n]},
+    {"dist": "uniform", "range": [lo, hi]}, {"dist": "normal", "mean": m, "sd": s},
+    {"dist": "truncnormal", "mean": m, "sd": s, "range": [lo, hi]}.  With ``duration_s``,
+    push onsets and set-up motions must end before the simulation does.
+    """
+    out = {}
+    for name, spec in flatten_space(raw).items():
+        if not isinstance(name, str):
+            fail("space", f"parameter names must be strings, got {name!r}")
+        key = f"space.{name}"
+        p = parameter(name, rom_set)
+        if p is None:
+            prefix, dot, rest = name.partition(".")
+            if dot and prefix in PARAMETER_FAMILIES:
+                hint = suggest(name, [f"{prefix}.{n}_deg" for n in DOF_NAMES])
+                fail(key, "unknown DoF" + (hint or f"; DoF names: {', '.join(DOF_NAMES)}"))
+            fail(key, f"unknown parameter{suggest(name, parameter_names())}"
+                      " (registry: fallsweep.space.PARAMETERS)")
+        c = check_spec(key, p, spec)
+        kind = spec_kind(c)
+        if plan == "grid" and kind in DISTS:
+            fail(key, f"dist = \"{kind}\" cannot be sampled by plan = \"grid\"; "
+                      "use values or grid = [lo, hi, n]")
+        if duration_s is not None and name in ("push_t0_s", "drive_duration_s"):
+            lo, hi = spec_support(c, p)
+            if hi >= duration_s:
+                fail(key, f"{num(hi)} s is not before the end of the simulation "
+                          f"(simulation.duration_s = {num(duration_s)} s)")
+        out[name] = c
+    return out
