@@ -49,7 +49,7 @@ def run_child(cache: str, falls: int, duration: float, outdir: str, backend: str
     code = (CHILD.replace("FALLS", str(falls)).replace("DURATION", repr(duration))
             .replace("OUTDIR", repr(outdir)).replace("BACKEND", repr(backend)))
     env = {**os.environ, "FALLSWEEP_CACHE_DIR": cache, "JAX_COMPILATION_CACHE_DIR": cache,
-           "PYTHONPATH": str(ROOT)}
+           "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)}
     t0 = time.perf_counter()
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True)

@@ -28,7 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fallsweep import _jaxenv  # noqa: E402,F401
-from fallsweep.scaleout import local_cluster  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from ray_harness import local_cluster  # noqa: E402  (the tests' one-node cluster)
 
 CONFIG = """\
 name = "ray_overhead"

@@ -9,7 +9,7 @@ sys.path.insert(0, sys.argv[1])
 import fallsweep, jax, numpy as np
 from mujoco import mjx
 from fallsweep.config import load_config
-from fallsweep.sweep import scenario_of
+from fallsweep.scenario import scenario_of
 from fallsweep import space as space_mod
 from fallsweep.physics import batch as B
 print(B.__file__)

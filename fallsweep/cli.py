@@ -38,11 +38,11 @@ def _cmd_run(args) -> int:
 def _cmd_replay(args) -> int:
     from pathlib import Path
 
-    from fallsweep.replay import replay, write_outputs
+    from fallsweep.viz.replay import replay, write_outputs
 
     row = args.row
     if row is None:
-        from fallsweep.replay import pick_row
+        from fallsweep.viz.replay import pick_row
         row = pick_row(args.results, args.pick)
         args.row = row
     rp = replay(args.results, row, every=args.every)
@@ -71,8 +71,8 @@ def _cmd_plot(args) -> int:
 
     import matplotlib.pyplot as plt
 
-    from fallsweep import plots
-    from fallsweep.replay import load_table
+    from fallsweep.viz import plots
+    from fallsweep.viz.replay import load_table
 
     df, rec, path = load_table(args.results)
     out = Path(args.output_dir) if args.output_dir else path.parent / "plots"
@@ -113,7 +113,8 @@ def _cmd_inverse(args) -> int:
     given = {k: getattr(args, k) for k in ("budget", "method", "seed")
              if getattr(args, k) is not None}
     opts = {**case.options, **check_options(given, "--")}
-    res = inverse_search(case.observation, case.config, progress=not args.quiet, **opts)
+    res = inverse_search(case.observation, case.config, progress=not args.quiet,
+                         devices=args.devices, ray_address=args.ray, **opts)
     out = res.save(Path(args.output_dir or case.config.output_dir) / case.name)
     inv = res.record["inverse"]
     params = [c for c in res.ranked.columns if c.startswith("param.")
@@ -148,6 +149,9 @@ def _overrides(args) -> list[str]:
     return sets
 
 
+_DEVICES_HELP = "local devices that run chunks: all (default) or the first N"
+_RAY_HELP = ("run the chunks as tasks on a Ray cluster: auto, HOST:PORT, ray://HOST:10001, or "
+             "local (pip install 'fallsweep[ray]')")
 _SET_HELP = "override a config key, e.g. --set subject.stature_m=1.80 (repeatable)"
 _BACKEND_HELP = ("mjx (JAX on MuJoCo MJX, CPU or GPU, float32) or native (MuJoCo C, float64, "
                  "all CPU cores, ~10x MJX on a CPU); default: the config's (mjx)")
@@ -175,11 +179,8 @@ def main(argv=None) -> int:
     r.add_argument("--backend", choices=("mjx", "native"), default=None, help=_BACKEND_HELP)
     r.add_argument("--output-dir", default=None, help="results root (default: the config's output_dir)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
-    r.add_argument("--devices", default="all", metavar="all|N",
-                   help="local devices that run chunks: all (default) or the first N")
-    r.add_argument("--ray", default=None, metavar="ADDRESS",
-                   help="run the chunks as tasks on a Ray cluster: auto, HOST:PORT, "
-                        "ray://HOST:10001, or local (pip install 'fallsweep[ray]')")
+    r.add_argument("--devices", default="all", metavar="all|N", help=_DEVICES_HELP)
+    r.add_argument("--ray", default=None, metavar="ADDRESS", help=_RAY_HELP)
     r.set_defaults(fn=_cmd_run)
     rp = sub.add_parser("replay", help="re-simulate one row of a results table (checked bit for "
                                        "bit) and write its pictures, animation and MJCF")
@@ -221,6 +222,8 @@ def main(argv=None) -> int:
                      help="override a key of the case's [sweep] table (as in a sweep config), "
                           "e.g. --set simulation.duration_s=3 (repeatable)")
     inv.add_argument("--backend", choices=("mjx", "native"), default=None, help=_BACKEND_HELP)
+    inv.add_argument("--devices", default="all", metavar="all|N", help=_DEVICES_HELP)
+    inv.add_argument("--ray", default=None, metavar="ADDRESS", help=_RAY_HELP)
     inv.add_argument("--quiet", action="store_true", help="no progress lines")
     inv.set_defaults(fn=_cmd_inverse)
     e = sub.add_parser("export-mjcf", help="write the body as an MJCF file MuJoCo's viewer opens")

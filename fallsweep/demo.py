@@ -105,15 +105,15 @@ def _pictures(df, table: Path, row: int, out: Path) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from fallsweep import plots
+    from fallsweep.viz import plots
 
     files = {}
     fig = plots.ground_plan(df)
     files["ground_plan"] = plots.save_figure(fig, out / "ground_plan.png")
     plt.close(fig)
     try:
-        from fallsweep import render
-        from fallsweep.replay import replay
+        from fallsweep.viz import render
+        from fallsweep.viz.replay import replay
 
         rp = replay(table, row)
         files["final_posture"] = render.final_posture(rp, out / f"final_row{row:05d}.png")

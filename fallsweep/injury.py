@@ -1,6 +1,6 @@
 """Injury-risk interpretation of the raw injury numbers of a results table (pure NumPy/SciPy).
 
-The results table (fallsweep.sweep.results_frame) reports raw measures: ``injury.hic15``,
+The results table (fallsweep.results.results_frame) reports raw measures: ``injury.hic15``,
 ``injury.hic36``, ``injury.bric``, ``injury.head.peak_force_N``, ``injury.head.peak_acc_g`` and
 ``impact.<segment>.peak_force_N``.  This module turns them into published injury-risk figures
 and reference values, with every coefficient cited below (decisions I1-I8 in
@@ -41,7 +41,7 @@ Table columns::
 
 Probabilities and indicators are in [0, 1]; every column is NaN where its input is NaN (a
 missing input column gives an all-NaN column).  They are deterministic, element-wise functions
-of the row's own columns, so a replayed row (fallsweep.replay) reproduces them bit for bit.
+of the row's own columns, so a replayed row (fallsweep.viz.replay) reproduces them bit for bit.
 Rows flagged unstable / penetration keep their risk values, like their raw ones: filter on
 ``status`` before reading them.
 

@@ -17,8 +17,8 @@ script and no external resource, so the one file is the whole exhibit.  Sections
 5. ``intervals``: the credible intervals table and the posterior marginals;
 6. ``candidates``: the ranked candidates over the observed landmarks, their discrepancy terms,
    injury measures and (fallsweep.injury, when installed) risks; with ``render=True`` the best
-   candidate re-simulated (fallsweep.replay, checked bit for bit) and rendered
-   (fallsweep.render.final_posture);
+   candidate re-simulated (fallsweep.viz.replay, checked bit for bit) and rendered
+   (fallsweep.viz.render.final_posture);
 7. ``record``: versions, config hash, seeds, timing, SHA-256 of the tables, and the commands that
    replay every figure.
 
@@ -1034,13 +1034,13 @@ def _intervals_section(R) -> str:
                      "n", "ESS", "mass", "prior low", "prior high"), rows,
                     id_="intervals-table")]
     if len(R.posterior):
-        from fallsweep import plots
+        from fallsweep.viz import plots
 
         fig = plots.posterior_marginals(SimpleNamespace(posterior=R.posterior, all=R.all,
                                                         intervals=R.intervals))
         anyv = iv[iv["given_mode"] == "any"]
         off = anyv.loc[anyv["n"] == 0, "parameter"].tolist()
-        cap = ("Posterior marginals (fallsweep.plots.posterior_marginals): weighted histograms "
+        cap = ("Posterior marginals (fallsweep.viz.plots.posterior_marginals): weighted histograms "
                "of the accepted falls, against all simulated falls (grey outline; with CEM not "
                "the prior: the search concentrates them), 5-95 % credible interval shaded.")
         if off:
@@ -1066,7 +1066,7 @@ def _plot_observation(obs, cfg: Mapping):
 
 
 def _candidates_section(R, obs, k: int, render: bool, case_dir: str) -> str:
-    from fallsweep import plots
+    from fallsweep.viz import plots
 
     top = R.ranked.head(k)
     cfg = R.record.get("config") or {}
@@ -1118,8 +1118,8 @@ def _candidates_section(R, obs, k: int, render: bool, case_dir: str) -> str:
 
 
 def _render_best(case_dir: str) -> str:
-    from fallsweep import render as render_mod
-    from fallsweep.replay import replay
+    from fallsweep.viz import render as render_mod
+    from fallsweep.viz.replay import replay
 
     rp = replay(Path(case_dir) / "ranked.parquet", 0)
     with tempfile.TemporaryDirectory() as tmp:
@@ -1156,7 +1156,7 @@ def _inverse_record_section(R, k: int, case_dir: str) -> str:
     snippet = (
         "import json, pandas as pd\n"
         "from types import SimpleNamespace\n"
-        "from fallsweep import plots\n"
+        "from fallsweep.viz import plots\n"
         "from fallsweep.inverse.observation import Observation\n"
         f"d = {str(d)!r}\n"
         "rec = json.load(open(d + '/inverse.json'))['record']\n"
@@ -1235,7 +1235,7 @@ def _inverse_report(d: Path, k: int, render: bool) -> str:
 # --------------------------------------------------------------------------------------------
 
 def _sweep_report(d: Path, k: int) -> str:
-    from fallsweep import plots
+    from fallsweep.viz import plots
     from fallsweep.physics.status import FLAGGED_STATUS
 
     path = d / "results.parquet"

@@ -13,8 +13,8 @@ the final name: a chunk either exists complete or not at all, and a resumed run 
 chunks that exist.  The run record is stored in each Parquet schema's metadata under the key
 ``b"fallsweep"`` as JSON, next to pandas' own metadata.
 
-Pure Python (pyarrow, pandas); never imports JAX or MuJoCo (versions are read with
-importlib.metadata).
+``results_frame`` turns a chunk's reductions into its table.  Pure Python (pyarrow, pandas,
+NumPy); never imports JAX or MuJoCo (versions are read with importlib.metadata).
 """
 
 from __future__ import annotations
@@ -35,8 +35,14 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from fallsweep.body.segments import TREE_ORDER
+from fallsweep.injury import risk_columns
+from fallsweep.physics.status import STATUS
+from fallsweep.posture import LABELS, label_code
+
 __all__ = ["METADATA_KEY", "ResultsError", "write_table_atomic", "read_table",
-           "write_json_atomic", "run_record", "source_revision", "table_summary", "ChunkStore"]
+           "write_json_atomic", "run_record", "source_revision", "table_summary", "results_frame",
+           "ChunkStore"]
 
 #: Schema-metadata key of the run record in every Parquet file fallsweep writes.
 METADATA_KEY = b"fallsweep"
@@ -146,6 +152,98 @@ def run_record(config, extra: Mapping | None = None) -> dict:
     }
     rec.update(dict(extra or {}))
     return rec
+
+
+# --------------------------------------------------------------------------------------------
+# the table of a chunk
+# --------------------------------------------------------------------------------------------
+
+def results_frame(samples: pd.DataFrame, res: dict, sc) -> pd.DataFrame:
+    """The results table of a chunk: flat, namespaced, unit-suffixed columns, one row per fall
+    (the ``risk.*`` columns last: fallsweep.injury.risk_columns).
+
+    samples: the chunk's sampled parameters (``sample_id`` + parameter columns); res: the
+    reductions of fallsweep.physics.batch.rollouts / physics.native.rollouts_native as host
+    arrays with the chunk's rows first; sc: the fallsweep.scenario.Scenario that made them
+    (its model's names, environment and head index)."""
+    n = len(samples)
+    cols: dict[str, np.ndarray] = {"sample_id": samples["sample_id"].to_numpy(np.int64)}
+    for k in samples.columns:
+        if k != "sample_id":
+            cols[f"param.{k}"] = samples[k].to_numpy()
+    code = np.asarray(res["status"])
+    cols["status"] = np.take(np.array(STATUS, dtype=object), code)
+    cols["status_code"] = code.astype(np.int32)
+    qpos = np.asarray(res["qpos"], float)
+    xipos = np.asarray(res["xipos"], float)
+    for i, axis in enumerate("xyz"):
+        cols[f"final.root.{axis}_m"] = qpos[:, i]
+    for i, axis in enumerate(("qw", "qx", "qy", "qz")):
+        cols[f"final.root.{axis}"] = qpos[:, 3 + i]
+    for i, name in enumerate(sc.model.dof_names):
+        cols[f"final.joint.{name}_deg"] = np.degrees(qpos[:, 7 + i])
+    for g, seg in enumerate(TREE_ORDER):
+        for i, axis in enumerate("xyz"):
+            cols[f"final.{seg}.{axis}_m"] = xipos[:, g, i]
+    env = sc.environment
+    pelvis = sc.model.segment_index("lower_torso")
+    head = sc.head
+    on_platform = np.zeros(n, bool)
+    plat_h = np.zeros(n)
+    if "param.platform_height_m" in cols:
+        plat_h = np.asarray(cols["param.platform_height_m"], float)
+    elif env.platform_height_m is not None:
+        plat_h = np.full(n, env.platform_height_m)
+    edge = np.asarray(cols.get("param.platform_edge_x_m", np.full(n, env.platform_edge_x_m)), float)
+    has_platform = plat_h > 0
+    on_platform = has_platform & (xipos[:, pelvis, 0] < edge)
+    surface = np.where(on_platform, plat_h, 0.0)
+    torso_xmat = np.asarray(res["torso_xmat"], float)
+    lab = np.asarray(label_code(torso_xmat, xipos[:, pelvis, 2] - surface))
+    cols["final.label"] = np.take(np.array(LABELS, dtype=object), lab)
+    heading = np.degrees(np.arctan2(torso_xmat[:, 1, 2], torso_xmat[:, 0, 2]))
+    cols["final.torso_long_axis_azimuth_deg"] = heading
+    peak = np.asarray(res["peak_force"], float)
+    tpeak = np.asarray(res["peak_time"], float)
+    first = np.asarray(res["first_contact"], float)
+    speed = np.asarray(res["contact_speed"], float)
+    for g, seg in enumerate(TREE_ORDER):
+        cols[f"impact.{seg}.peak_force_N"] = peak[:, g]
+        cols[f"impact.{seg}.peak_time_s"] = tpeak[:, g]
+        cols[f"impact.{seg}.first_contact_s"] = np.where(np.isinf(first[:, g]), np.nan, first[:, g])
+        cols[f"impact.{seg}.speed_mps"] = np.where(np.isinf(first[:, g]), np.nan, speed[:, g])
+    fs = np.asarray(res["first_segment"])
+    # names looked up by index (np.take); -1 (no contact) -> "none", at index 0 of the lookup
+    cols["impact.first_segment"] = np.take(np.array(("none",) + tuple(TREE_ORDER), dtype=object),
+                                           np.where(fs >= 0, fs + 1, 0))
+    cols["injury.head.peak_force_N"] = peak[:, head]
+    cols["injury.head.peak_acc_g"] = np.asarray(res["head_peak_acc_g"], float)
+    cols["injury.hic15"] = np.asarray(res["hic15"], float)
+    cols["injury.hic36"] = np.asarray(res["hic36"], float)
+    cols["injury.head.peak_angvel_radps"] = np.asarray(res["head_peak_w"], float)
+    cols["injury.bric"] = np.asarray(res["bric"], float)
+    # landing (first floor contact of a segment not on the floor at t = 0): head and pelvis
+    # positions then, as distance from the platform edge (x beyond it) or from the start point
+    t_land = np.asarray(res["landing_time"], float)
+    land = np.asarray(res["landing_pos"], float)
+    cols["landing.time_s"] = np.where(np.isinf(t_land), np.nan, t_land)
+    for j, key in enumerate(("head", "pelvis")):
+        xy = np.where(np.isinf(t_land)[:, None], np.nan, land[:, j, :2])
+        cols[f"landing.{key}.x_m"] = xy[:, 0]
+        cols[f"landing.{key}.y_m"] = xy[:, 1]
+        cols[f"landing.{key}.distance_m"] = np.where(has_platform, xy[:, 0] - edge,
+                                                     np.linalg.norm(xy, axis=1))
+        seg = head if key == "head" else pelvis
+        fxy = xipos[:, seg, :2]
+        cols[f"final.{key}.distance_m"] = np.where(has_platform, fxy[:, 0] - edge,
+                                                   np.linalg.norm(fxy, axis=1))
+    cols["rest.time_s"] = np.asarray(res["rest_time"], float)
+    cols["sim.max_depth_m"] = np.asarray(res["max_depth"], float)
+    cols["sim.max_speed_mps"] = np.asarray(res["max_speed"], float)
+    # injury-risk interpretation (fallsweep.injury, decisions I1-I8): element-wise functions of
+    # the columns above, so a replayed row reproduces them bit for bit
+    cols.update(risk_columns(cols))
+    return pd.DataFrame(cols)
 
 
 #: the columns ``table_summary`` shows of each fall

@@ -36,7 +36,6 @@ from __future__ import annotations
 from fallsweep import _jaxenv  # noqa: F401  (before jax, in every process)
 
 import collections
-import contextlib
 import json
 import os
 import queue
@@ -49,17 +48,17 @@ import jax
 import numpy as np
 import pandas as pd
 
-from fallsweep.config import ConfigError
+from fallsweep.config import ConfigError, load_config
+from fallsweep.engine import Engine, chunk_rows
 
-__all__ = ["resolve_devices", "dispatch_chunk", "fetch_chunk", "run_chunk", "iter_local",
-           "RayExecutor", "local_cluster", "RAY_MAX_RETRIES", "FAULT_ENV"]
+__all__ = ["resolve_devices", "iter_local", "iter_chunks", "RayExecutor", "RAY_MAX_RETRIES",
+           "RUNTIME_ENV_VAR"]
 
 #: Ray retries of a chunk whose worker died (system failures; a Python error is not retried).
 RAY_MAX_RETRIES = 3
-#: Fault injection for the tests: ``"<flag file>:<chunk index>"`` in a worker's environment
-#: makes the first attempt of that chunk end its worker process (os._exit) after computing the
-#: chunk and before returning it; the flag file (created atomically) marks that it happened.
-FAULT_ENV = "FALLSWEEP_TEST_KILL_WORKER"
+#: JSON of extra Ray runtime_env fields for the workers (env_vars are merged with fallsweep's
+#: own), e.g. ``{"env_vars": {"OMP_NUM_THREADS": "1"}}`` or a ``worker_process_setup_hook``
+RUNTIME_ENV_VAR = "FALLSWEEP_RAY_RUNTIME_ENV"
 
 _DEPTH = 2   # chunks in flight per device
 
@@ -90,40 +89,6 @@ def resolve_devices(devices=None) -> list:
     raise ConfigError(f"devices: {devices!r} is not a device count; {allowed}")
 
 
-def _chunk_rows(samples: pd.DataFrame, i: int, chunk: int) -> pd.DataFrame:
-    return samples.iloc[i * chunk:(i + 1) * chunk].reset_index(drop=True)
-
-
-def dispatch_chunk(sc, mx, rows: pd.DataFrame, chunk: int, n_steps: int, device=None):
-    """Start one chunk (``rows`` padded to ``chunk`` with its last row): returns the results'
-    device arrays without waiting for them.  ``device``: place the inputs there (``mx`` must be
-    on it too); None: JAX's default device, as the single-device sweep always did."""
-    from fallsweep.physics.batch import rollouts
-
-    pad = chunk - len(rows)
-    batch_rows = pd.concat([rows] + [rows.iloc[[-1]]] * pad, ignore_index=True) if pad else rows
-    inputs = sc.inputs(batch_rows)
-    if getattr(sc, "backend", "mjx") == "native":   # MuJoCo C, all cores, synchronous
-        from fallsweep.physics.native import rollouts_native
-        return rollouts_native(sc.static, sc.model, inputs, n_steps, sc.head, sc.torso)
-    if device is not None:
-        inputs = jax.device_put(inputs, jax.sharding.SingleDeviceSharding(device))
-    return rollouts(sc.static, mx, inputs, n_steps, sc.head, sc.torso)
-
-
-def fetch_chunk(sc, rows: pd.DataFrame, res) -> pd.DataFrame:
-    """Wait for a dispatched chunk and turn its reductions into the chunk's table."""
-    from fallsweep.sweep import results_frame
-
-    res = {k: np.asarray(v)[: len(rows)] for k, v in res.items()}
-    return results_frame(rows, res, sc)
-
-
-def run_chunk(sc, mx, rows: pd.DataFrame, chunk: int, n_steps: int, device=None) -> pd.DataFrame:
-    """One chunk, start to table."""
-    return fetch_chunk(sc, rows, dispatch_chunk(sc, mx, rows, chunk, n_steps, device))
-
-
 # --------------------------------------------------------------------------------------------
 # every local device
 # --------------------------------------------------------------------------------------------
@@ -131,8 +96,18 @@ def run_chunk(sc, mx, rows: pd.DataFrame, chunk: int, n_steps: int, device=None)
 _DONE = object()
 
 
-def iter_local(sc, mx, samples: pd.DataFrame, chunk: int, n_steps: int, todo: Sequence[int],
-               devices=None) -> Iterator[tuple[int, pd.DataFrame, dict]]:
+def iter_chunks(engine: Engine, samples: pd.DataFrame, chunk: int, n_steps: int,
+                todo: Sequence[int], devices=None, cluster: "RayExecutor | None" = None
+                ) -> Iterator[tuple[int, pd.DataFrame, dict]]:
+    """The chunks ``todo`` of ``samples`` on the Ray ``cluster`` when given, else on the local
+    ``devices``; yields ``(chunk index, table, info)`` as each finishes."""
+    if cluster is not None:
+        return cluster.iter_chunks(samples, chunk, todo)
+    return iter_local(engine, samples, chunk, n_steps, todo, devices)
+
+
+def iter_local(engine: Engine, samples: pd.DataFrame, chunk: int, n_steps: int,
+               todo: Sequence[int], devices=None) -> Iterator[tuple[int, pd.DataFrame, dict]]:
     """Run the chunks ``todo`` on the local ``devices`` (see :func:`resolve_devices`) and yield
     ``(chunk index, table, info)`` as each finishes (info: the device that ran it).
 
@@ -141,7 +116,7 @@ def iter_local(sc, mx, samples: pd.DataFrame, chunk: int, n_steps: int, todo: Se
     Closing the generator early (an interrupted or failed run) stops the threads from taking
     new chunks; the chunks already on a device finish there and are dropped."""
     devs = resolve_devices(devices)
-    if getattr(sc, "backend", "mjx") == "native":
+    if engine.backend == "native":
         devs = devs[:1]        # the native backend threads over all cores itself
     default = len(devs) == 1 and devs[0] == jax.devices()[0]
     work: queue.SimpleQueue = queue.SimpleQueue()
@@ -153,7 +128,6 @@ def iter_local(sc, mx, samples: pd.DataFrame, chunk: int, n_steps: int, todo: Se
     def feed(dev):
         try:
             # the single default device keeps the exact call of the one-device sweep
-            mx_d = mx if default else jax.device_put(mx, jax.sharding.SingleDeviceSharding(dev))
             place = None if default else dev
             pending: collections.deque = collections.deque()
             while not stop.is_set():
@@ -162,14 +136,14 @@ def iter_local(sc, mx, samples: pd.DataFrame, chunk: int, n_steps: int, todo: Se
                 except queue.Empty:
                     i = None
                 if i is not None:
-                    rows = _chunk_rows(samples, i, chunk)
-                    pending.append((i, rows, dispatch_chunk(sc, mx_d, rows, chunk, n_steps, place)))
+                    rows = chunk_rows(samples, i, chunk)
+                    pending.append((i, rows, engine.dispatch(rows, chunk, n_steps, place)))
                     if len(pending) < _DEPTH:
                         continue
                 if not pending:
                     break
                 j, rows, res = pending.popleft()
-                out.put((j, fetch_chunk(sc, rows, res), {"device": str(dev)}))
+                out.put((j, engine.fetch(rows, res), {"device": str(dev)}))
         except BaseException as exc:  # noqa: BLE001 - handed to the driver thread
             out.put(exc)
         finally:
@@ -200,35 +174,12 @@ def iter_local(sc, mx, samples: pd.DataFrame, chunk: int, n_steps: int, todo: Se
 _WORKER: dict = {}
 
 
-def _worker_context(cfg_json: str, n_steps: int):
-    """(Scenario, mjx.Model) of a config, built once per worker process (the last config)."""
-    key = (cfg_json, n_steps)
-    if key not in _WORKER:
-        from mujoco import mjx
-
-        from fallsweep.config import load_config
-        from fallsweep.sweep import scenario_of
-
-        sc = scenario_of(load_config(json.loads(cfg_json)))
+def _worker_engine(cfg_json: str) -> Engine:
+    """The Engine of a config, built once per worker process (the last config)."""
+    if cfg_json not in _WORKER:
         _WORKER.clear()
-        _WORKER[key] = (sc, mjx.put_model(sc.model.mj_model))
-    return _WORKER[key]
-
-
-def _maybe_fault(i: int) -> None:
-    spec = os.environ.get(FAULT_ENV)
-    if not spec:
-        return
-    flag, _, which = spec.rpartition(":")
-    if int(which) != i:
-        return
-    try:
-        fd = os.open(flag, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-    except FileExistsError:
-        return   # the retry: run normally
-    os.write(fd, f"{os.getpid()}\n".encode())
-    os.close(fd)
-    os._exit(1)
+        _WORKER[cfg_json] = Engine.of(load_config(json.loads(cfg_json)))
+    return _WORKER[cfg_json]
 
 
 def _ray_chunk(cfg_json: str, i: int, rows: pd.DataFrame, chunk: int, n_steps: int):
@@ -236,10 +187,9 @@ def _ray_chunk(cfg_json: str, i: int, rows: pd.DataFrame, chunk: int, n_steps: i
     import socket
 
     t0 = time.perf_counter()
-    sc, mx = _worker_context(cfg_json, n_steps)
+    engine = _worker_engine(cfg_json)
     t1 = time.perf_counter()
-    df = run_chunk(sc, mx, rows, chunk, n_steps)
-    _maybe_fault(i)
+    df = engine.run_chunk(rows, chunk, n_steps)
     return i, df, {"device": str(jax.devices()[0]), "host": socket.gethostname(),
                    "pid": os.getpid(), "setup_s": round(t1 - t0, 3),
                    "run_s": round(time.perf_counter() - t1, 3)}
@@ -247,10 +197,23 @@ def _ray_chunk(cfg_json: str, i: int, rows: pd.DataFrame, chunk: int, n_steps: i
 
 def _ray_auto_chunk(cfg_json: str, n: int, n_steps: int) -> int:
     """Ray task: ``chunk_size = "auto"`` resolved on a worker (its device, its memory)."""
-    from fallsweep.sweep import auto_chunk
+    return int(_worker_engine(cfg_json).auto_chunk(n, n_steps))
 
-    sc, mx = _worker_context(cfg_json, n_steps)
-    return int(auto_chunk(n, sc, mx, n_steps))
+
+def _extra_runtime_env() -> dict:
+    """The user's extra runtime_env (RUNTIME_ENV_VAR), checked: a JSON object."""
+    raw = os.environ.get(RUNTIME_ENV_VAR)
+    if not raw:
+        return {}
+    try:
+        extra = json.loads(raw)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{RUNTIME_ENV_VAR}: not valid JSON ({exc.msg}); allowed: a JSON "
+                          f"object of Ray runtime_env fields") from None
+    if not isinstance(extra, dict) or not isinstance(extra.get("env_vars", {}), dict):
+        raise ConfigError(f"{RUNTIME_ENV_VAR}: expected a JSON object of Ray runtime_env "
+                          f"fields (env_vars an object)")
+    return extra
 
 
 class RayExecutor:
@@ -264,7 +227,8 @@ class RayExecutor:
     ``FALLSWEEP_RAY_CPUS_PER_TASK``: Ray runs that many JAX threads per task, and one task per
     that many CPUs of a node, each a process of about 1 GB); the workers' persistent compilation
     cache is the driver's directory (``JAX_COMPILATION_CACHE_DIR``) unless
-    ``FALLSWEEP_RAY_CACHE_DIR`` names another one (e.g. on a shared file system)."""
+    ``FALLSWEEP_RAY_CACHE_DIR`` names another one (e.g. on a shared file system); further
+    runtime_env fields come from ``FALLSWEEP_RAY_RUNTIME_ENV`` (JSON)."""
 
     def __init__(self, address: str, cfg, n_steps: int, *, num_cpus: float | None = None,
                  max_retries: int = RAY_MAX_RETRIES):
@@ -294,10 +258,10 @@ class RayExecutor:
         cache = os.environ.get("FALLSWEEP_RAY_CACHE_DIR") or os.environ["JAX_COMPILATION_CACHE_DIR"]
         cache = str(Path(cache).expanduser().resolve())
         env = {"FALLSWEEP_CACHE_DIR": cache, "JAX_COMPILATION_CACHE_DIR": cache}
-        if os.environ.get(FAULT_ENV):
-            env[FAULT_ENV] = os.environ[FAULT_ENV]
+        runtime_env = _extra_runtime_env()
+        runtime_env["env_vars"] = {**runtime_env.get("env_vars", {}), **env}
         resources = {"num_gpus": 1, "num_cpus": 0} if self.n_gpus else {"num_cpus": num_cpus}
-        opts = dict(runtime_env={"env_vars": env}, **resources)
+        opts = dict(runtime_env=runtime_env, **resources)
         self.slots = self.n_gpus or max(1, int(self.n_cpus // max(num_cpus, 1e-9)))
         # max_calls=0: a worker keeps its scenario and compiled program between tasks (Ray's
         # default for GPU tasks is a new process per task)
@@ -324,7 +288,7 @@ class RayExecutor:
             while todo or pending:
                 while todo and len(pending) < limit:
                     i = todo.pop()
-                    pending.append(self._chunk.remote(self.cfg_json, i, _chunk_rows(samples, i, chunk),
+                    pending.append(self._chunk.remote(self.cfg_json, i, chunk_rows(samples, i, chunk),
                                                       chunk, self.n_steps))
                 ready, pending = ray.wait(pending, num_returns=1)
                 yield ray.get(ready[0])
@@ -339,76 +303,3 @@ class RayExecutor:
         if self._owns and self.ray.is_initialized():
             self.ray.shutdown()
             self._owns = False
-
-
-def _descendants(pid: int) -> list[int]:
-    """Process ids below ``pid`` (Linux /proc)."""
-    children: dict[int, list[int]] = {}
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            children.setdefault(ppid, []).append(int(d.name))
-    out, todo = [], [pid]
-    while todo:
-        for c in children.get(todo.pop(), []):
-            out.append(c)
-            todo.append(c)
-    return out
-
-
-@contextlib.contextmanager
-def local_cluster(num_cpus: int = 2, timeout_s: float = 120.0):
-    """A one-node Ray cluster on 127.0.0.1 for tests and benchmarks: ``ray start --head
-    --block`` in its own session, its temporary folder under /tmp; yields its address.  On exit
-    the processes it started (and their descendants) are stopped by process id, nothing else
-    (``ray stop`` would stop every Ray cluster of the machine).  Linux only."""
-    import shutil
-    import signal
-    import socket
-    import subprocess
-    import sys
-    import tempfile
-    import time
-
-    ray_bin = shutil.which("ray", path=str(Path(sys.executable).parent)) or "ray"
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    temp = Path(tempfile.mkdtemp(prefix="fsray-", dir="/tmp"))
-    log_path = temp / "ray-start.log"
-    address = f"127.0.0.1:{port}"
-    with open(log_path, "w") as log:
-        head = subprocess.Popen(
-            [ray_bin, "start", "--head", "--block", "--node-ip-address=127.0.0.1", f"--port={port}",
-             f"--num-cpus={num_cpus}", "--num-gpus=0", "--disable-usage-stats",
-             "--include-dashboard=false", f"--temp-dir={temp}"],
-            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        try:
-            deadline = time.monotonic() + timeout_s
-            while True:
-                st = subprocess.run([ray_bin, "status", f"--address={address}"],
-                                    capture_output=True, text=True, timeout=timeout_s)
-                if st.returncode == 0 and "CPU" in st.stdout:
-                    break
-                if head.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError(f"ray start on {address} failed: "
-                                       + log_path.read_text()[-2000:].replace("\n", " | "))
-                time.sleep(1.0)
-            yield address
-        finally:
-            procs = _descendants(head.pid)
-            head.send_signal(signal.SIGTERM)
-            try:
-                head.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                head.kill()
-                head.wait()
-            for pid in procs + _descendants(head.pid):
-                try:
-                    os.kill(pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-            shutil.rmtree(temp, ignore_errors=True)

@@ -36,6 +36,7 @@ from fallsweep.body.anthropometry import Subject, segment_table
 from fallsweep.body.builder import BodyModel, build_model
 from fallsweep.body.environment import Environment
 from fallsweep.body.segments import TREE_ORDER
+from fallsweep.config import SweepConfig
 from fallsweep.physics import contact as contact_mod
 from fallsweep.physics import dynamics
 from fallsweep.physics.batch import BodyFields, FallInputs
@@ -152,8 +153,9 @@ class Scenario:
     """One sweep's fixed context: base model, static maps, defaults; maps samples to inputs."""
 
     def __init__(self, subject: Subject, environment: Environment, dt: float, rom_set: str = "seed",
-                 locked_dofs=(), no_contact_segments=()):
+                 locked_dofs=(), no_contact_segments=(), backend: str = "mjx"):
         self.subject0 = subject
+        self.backend = backend          # "mjx" or "native" (fallsweep.engine runs it)
         self.environment = environment
         self.model: BodyModel = build_model(subject, environment, dt=dt, rom_set=rom_set)
         self.static = dynamics.static_of(self.model)
@@ -330,3 +332,25 @@ class Scenario:
         inp = FallInputs(qpos=q, qvel=qv, start_z=start_z + get("root_height_offset_m"),
                          settle=np.ones(n), ctrl=ctrl, params=params, body=body_fields)
         return _np_canonical(inp)
+
+
+def environment_of(cfg: SweepConfig) -> Environment:
+    """The scene of a config (a swept platform height builds the platform at its first value;
+    each fall then sets its own height as a model field)."""
+    e = cfg.environment
+    h = e.platform_height_m
+    if h is None and "platform_height_m" in cfg.space:
+        spec = cfg.space["platform_height_m"]
+        h = float(spec.get("value", (spec.get("values") or spec.get("range") or spec.get("grid") or [1.0])[0]))
+    return Environment(platform_height_m=h, platform_edge_x_m=e.platform_edge_x_m,
+                       wall_x_m=e.wall_x_m, railing=tuple(e.railing) if e.railing else None)
+
+
+def scenario_of(cfg: SweepConfig) -> Scenario:
+    """The Scenario of a validated sweep config (subject, scene, step, ROM set, locks, backend)."""
+    s = cfg.subject
+    return Scenario(Subject(s.stature_m, s.mass_kg, s.sex), environment_of(cfg),
+                    cfg.simulation.dt_s, cfg.simulation.rom_set,
+                    locked_dofs=cfg.simulation.locked_dofs,
+                    no_contact_segments=cfg.environment.no_contact_segments,
+                    backend=cfg.backend)

@@ -169,7 +169,7 @@ def test_reference_lines_and_thresholds():
 @pytest.fixture(scope="module")
 def scenario():
     from fallsweep.config import load_config
-    from fallsweep.sweep import scenario_of
+    from fallsweep.scenario import scenario_of
 
     return scenario_of(load_config("configs/quickstart.toml"))
 
@@ -204,7 +204,7 @@ def fake_reductions(sc, n=3):
 
 
 def test_results_frame_carries_the_risk_columns(scenario):
-    from fallsweep.sweep import results_frame
+    from fallsweep.results import results_frame
 
     n = 3
     samples = pd.DataFrame({"sample_id": np.arange(n), "vx_mps": np.linspace(0.5, 1.5, n)})
@@ -217,9 +217,9 @@ def test_results_frame_carries_the_risk_columns(scenario):
 
 
 def test_replay_json_summary_of_a_row(scenario, tmp_path):
-    from fallsweep.replay import injury_summary
+    from fallsweep.viz.replay import injury_summary
     from fallsweep.results import write_json_atomic
-    from fallsweep.sweep import results_frame
+    from fallsweep.results import results_frame
 
     samples = pd.DataFrame({"sample_id": np.arange(3)})
     df = results_frame(samples, fake_reductions(scenario), scenario)

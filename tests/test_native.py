@@ -263,7 +263,7 @@ def test_missing_compiler_is_a_one_line_error(monkeypatch, tmp_path, floor_model
 def test_native_sweep_table_and_its_replay_are_exact(tmp_path):
     """backend = "native" runs the sweep on the C backend (run record says so), and replaying
     a row of that table reproduces it bit for bit with the native stepping."""
-    from fallsweep.replay import replay
+    from fallsweep.viz.replay import replay
     from fallsweep.sweep import run_sweep
 
     cfg = {"name": "native_sweep", "plan": "sobol", "n_samples": 5, "seed": 2, "chunk_size": 4,

@@ -12,7 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fallsweep import injury, plots
+from fallsweep import injury
+from fallsweep.viz import plots
 from fallsweep.body.segments import TREE_ORDER
 from fallsweep.physics.reductions import STATUS
 from fallsweep.posture import LABELS

@@ -11,9 +11,9 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from fallsweep import plots
+from fallsweep.viz import plots
 from fallsweep.cli import main
-from fallsweep.replay import ReplayError, pick_row, replay, write_outputs
+from fallsweep.viz.replay import ReplayError, pick_row, replay, write_outputs
 from fallsweep.results import read_table, write_table_atomic
 from fallsweep.sweep import run_sweep
 
@@ -153,7 +153,7 @@ def test_pictures_are_not_washed_out_and_carry_scale_start_and_edge(replayed):
     in metres with the start and the edge."""
     import matplotlib.pyplot as plt
 
-    from fallsweep import render
+    from fallsweep.viz import render
     rp = replayed
     m = render.scene_model(rp)
     last = [len(rp.traj["qpos"]) - 1]

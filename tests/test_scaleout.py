@@ -23,7 +23,8 @@ import pytest
 
 from fallsweep.cli import main
 from fallsweep.results import read_table
-from fallsweep.scaleout import FAULT_ENV, local_cluster, resolve_devices
+from fallsweep.scaleout import RUNTIME_ENV_VAR, resolve_devices
+from ray_harness import fault_runtime_env, local_cluster
 from fallsweep.sweep import SweepInterrupted, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,6 +82,15 @@ try:                                                               # interrupted
 except SweepInterrupted:
     pass
 run_sweep(cfg, output_dir=out + "/mixed", progress=False, devices=1)  # resumed on 1
+# the inverse search on both devices and on one: the same tables
+import pandas as pd
+from fallsweep.inverse.observation import Observation
+from fallsweep.inverse.search import inverse_search
+obs = Observation.from_result(pd.read_parquet(out + "/one/scale/results.parquet").iloc[5],
+                              landmarks=("head", "pelvis"), sd_m=0.15)
+for n in (1, 2):
+    res = inverse_search(obs, cfg, budget=8, method="sobol", batch_size=4, devices=n)
+    res.all.to_parquet(out + f"/inverse_{n}.parquet")
 """
 
 
@@ -106,6 +116,8 @@ def test_all_local_devices_give_the_single_device_table(config_path, local_table
     pd.testing.assert_frame_equal(every, one)
     pd.testing.assert_frame_equal(tables["mixed"][0], one)
     pd.testing.assert_frame_equal(every, local_table)
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "inverse_2.parquet"),
+                                  pd.read_parquet(tmp_path / "inverse_1.parquet"))
 
 
 def test_device_count_errors_are_one_line(config_path, tmp_path, capsys):
@@ -126,7 +138,7 @@ def test_device_count_errors_are_one_line(config_path, tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def ray_cluster():
-    """A head node with 2 CPUs on 127.0.0.1, stopped by process id (scaleout.local_cluster)."""
+    """A head node with 2 CPUs on 127.0.0.1, stopped by process id (ray_harness.local_cluster)."""
     pytest.importorskip("ray")
     with local_cluster(num_cpus=2) as address:
         yield address
@@ -136,7 +148,8 @@ def test_ray_cluster_resumes_a_local_run_and_survives_a_dead_worker(
         config_path, local_table, ray_cluster, tmp_path, monkeypatch, capsys):
     """A local run interrupted after 2 of 4 chunks is resumed on the cluster with ``fallsweep
     run CONFIG --ray ADDRESS`` (run_sweep(..., ray_address=...)), while the worker that runs
-    chunk 3 dies on its first attempt (FALLSWEEP_TEST_KILL_WORKER: os._exit of the worker
+    chunk 3 dies on its first attempt (tests/ray_harness.py, installed in the workers through
+    FALLSWEEP_RAY_RUNTIME_ENV: os._exit of the worker
     process after the chunk is computed, before it is returned); Ray retries the task on
     another worker.  The table is complete and identical to the local single-device table."""
     with pytest.raises(SweepInterrupted):
@@ -144,7 +157,7 @@ def test_ray_cluster_resumes_a_local_run_and_survives_a_dead_worker(
     run_dir = tmp_path / "scale"
     assert len(list((run_dir / "chunks").glob("chunk-*.parquet"))) == 2
     flag = tmp_path / "killed"
-    monkeypatch.setenv(FAULT_ENV, f"{flag}:3")
+    monkeypatch.setenv(RUNTIME_ENV_VAR, fault_runtime_env(flag, 3 * 4))   # chunk 3
     assert main(["run", str(config_path), "--ray", ray_cluster, "--output-dir", str(tmp_path),
                  "--quiet"]) == 0
     assert "16 falls" in capsys.readouterr().out
@@ -155,3 +168,18 @@ def test_ray_cluster_resumes_a_local_run_and_survives_a_dead_worker(
     assert by_ray[1]["pid"] != killed_pid                        # ... chunk 3 by another one
     assert rec["chunks"] == 4 and len(table) == 16
     pd.testing.assert_frame_equal(table, local_table)
+
+
+def test_inverse_search_on_the_ray_cluster_gives_the_local_tables(config_path, local_table,
+                                                                   ray_cluster, tmp_path, capsys):
+    """``inverse_search(..., ray_address=...)`` (``fallsweep inverse --ray``) runs its chunks as
+    Ray tasks of the same program: the same ranked and full tables as in this process."""
+    from fallsweep.inverse.observation import Observation
+    from fallsweep.inverse.search import inverse_search
+
+    obs = Observation.from_result(local_table.iloc[5], landmarks=("head", "pelvis"), sd_m=0.15)
+    kw = dict(budget=8, method="sobol", batch_size=4, seed=1)
+    here = inverse_search(obs, config_path, **kw)
+    there = inverse_search(obs, config_path, ray_address=ray_cluster, **kw)
+    pd.testing.assert_frame_equal(there.all, here.all)
+    pd.testing.assert_frame_equal(there.ranked, here.ranked)

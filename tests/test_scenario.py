@@ -21,12 +21,7 @@ from fallsweep.body.segments import SEGMENTS
 from fallsweep.config import PARAMETERS, PRESETS, load_config, parameter
 from fallsweep.physics import dynamics
 from fallsweep.physics.batch import BodyFields, FallInputs
-from fallsweep.scenario import Scenario
-
-try:
-    from fallsweep.scenario import scenario_of
-except ImportError:        # before issue 14 moved it out of the sweep module
-    from fallsweep.sweep import scenario_of
+from fallsweep.scenario import Scenario, scenario_of
 
 DT = 5e-4
 

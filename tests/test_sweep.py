@@ -14,7 +14,8 @@ from fallsweep.cli import main
 from fallsweep.config import ConfigError, load_config
 from fallsweep.physics.batch import rollout_recorded, rollouts
 from fallsweep.physics.reductions import G0
-from fallsweep.sweep import SweepInterrupted, run_sweep, scenario_of
+from fallsweep.scenario import scenario_of
+from fallsweep.sweep import SweepInterrupted, run_sweep
 
 N_STEPS = 4000
 

@@ -32,6 +32,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from fallsweep.physics.status import STATUS  # noqa: F401  (the status codes set here)
+
 G0 = 9.81                       #: m/s^2, acceleration unit g
 REST_SPEED_MPS = 0.1            #: a fall is at rest once every segment CoM is slower than this
 UNSTABLE_SPEED_MPS = 100.0      #: a segment faster than this is a numerical blow-up
@@ -39,7 +41,6 @@ PENETRATION_LIMIT_M = 0.03      #: deeper than this into the environment = flagg
 SUPPORT_WINDOW_S = 0.01         #: contacts made in the first 10 ms are the initial support
 BRIC_CRIT_RADPS = (66.25, 56.45, 42.87)   #: Takhounts et al. (2013)
 
-STATUS = ("ok", "unstable", "penetration", "not_at_rest")
 
 
 class Carry(NamedTuple):

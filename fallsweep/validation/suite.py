@@ -109,7 +109,7 @@ def engines_agreement(base_overrides, horizon_s: float = 1.5) -> dict:
     from fallsweep.physics import dynamics
     from fallsweep.physics.batch import initial_data, rollout_recorded, with_body
     from fallsweep.physics.reference_c import CStepper
-    from fallsweep.sweep import scenario_of
+    from fallsweep.scenario import scenario_of
     from fallsweep.validation.table6 import config_path
 
     cfg = load_config(config_path(4), base_overrides)

@@ -276,7 +276,7 @@ def render_frames(rp, indices, view: str = "side", width: int = 640, height: int
 def _save_figure(fig, path) -> Path:
     import matplotlib.pyplot as plt
 
-    from fallsweep.plots import save_figure
+    from fallsweep.viz.plots import save_figure
     try:
         return save_figure(fig, path)
     finally:

@@ -31,10 +31,17 @@ from fallsweep import _jaxenv  # noqa: F401
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import jax
 import numpy as np
 import pandas as pd
 
 from fallsweep import results as results_io
+from fallsweep.config import load_config
+from fallsweep.engine import Engine, pad_rows
+from fallsweep.space import apply_mode_semantics
+from fallsweep.physics import batch as batch_mod
+from fallsweep.physics.native import rollouts_native_recorded
+from fallsweep.results import results_frame
 
 
 class ReplayError(ValueError):
@@ -142,29 +149,28 @@ def load_table(path) -> tuple[pd.DataFrame, dict, Path]:
     return df, rec, p
 
 
-def _replay_mjx(B, sc, inputs, n_steps: int, lane: int, every: int, dt: float, progress: bool):
+def _replay_mjx(engine: Engine, inputs, n_steps: int, lane: int, every: int, dt: float,
+                progress: bool):
     """The chunk through the sweep's own programs, ``every`` steps at a time: (results, the
     lane's trajectory)."""
-    import jax
-    from mujoco import mjx
-
-    mx = mjx.put_model(sc.model.mj_model)
+    sc = engine.scenario
+    mx = engine.device_model()
     inputs = jax.device_put(inputs)
-    state = B.chunk_start(sc.static, mx, inputs, sc.head)
+    state = batch_mod.chunk_start(sc.static, mx, inputs, sc.head)
     take = lambda tree: jax.tree_util.tree_map(lambda a: np.asarray(a[lane]), tree)  # noqa: E731
     # initial state, after the settle onto the start surface
     qs, vs, samples = [np.asarray(state.d.qpos[lane])], [np.asarray(state.d.qvel[lane])], []
     done = 0
     while done < n_steps:
         k = min(every, n_steps - done)
-        state = B.advance_chunk(sc.static, mx, inputs, state, k, sc.head)
+        state = batch_mod.advance_chunk(sc.static, mx, inputs, state, k, sc.head)
         done += k
         qs.append(np.asarray(state.d.qpos[lane]))
         vs.append(np.asarray(state.d.qvel[lane]))
         samples.append(take(state.last))
         if progress and len(samples) % 100 == 0:
             print(f"replay: {done}/{n_steps} steps", flush=True)
-    res = B.chunk_finish(sc.static, state, sc.torso)
+    res = batch_mod.chunk_finish(sc.static, state, sc.torso)
     # sample j >= 1: the state after block j (qpos, qvel) and that block's last step (the
     # rest); sample 0 is the initial state, shown with the first step's forces
     traj = {k: np.stack([getattr(s, k) for s in samples]) for k in samples[0]._fields}
@@ -194,12 +200,6 @@ def pick_row(table, spec: str) -> int:
 def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False) -> Replay:
     """Re-simulate row ``row`` of the results table ``table`` (path or run folder) and return
     its :class:`Replay` (trajectory sampled every ``every`` steps)."""
-    import jax
-
-    from fallsweep.config import load_config
-    from fallsweep.physics import batch as B
-    from fallsweep.sweep import results_frame, scenario_of
-
     df, rec, path = load_table(table)
     if not isinstance(row, (int, np.integer)) or not 0 <= int(row) < len(df):
         raise ReplayError(f"row: expected an integer in 0..{len(df) - 1}, got {row!r}")
@@ -219,7 +219,6 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     inverse = "inverse" in rec
     if inverse:
         chunk = int(rec["inverse"].get("batch_size", rec.get("chunk_size_resolved", 1)))
-        from fallsweep.space import apply_mode_semantics
         rows = _samples_of(df.iloc[[row]])
         rows = apply_mode_semantics(rows).reset_index(drop=True)
         batch = pd.concat([rows] * chunk, ignore_index=True)
@@ -228,21 +227,20 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
         chunk = int(rec.get("chunk_size_resolved") or len(df))
         i = row // chunk
         part = _samples_of(df.iloc[i * chunk:(i + 1) * chunk]).reset_index(drop=True)
-        pad = chunk - len(part)
-        batch = pd.concat([part] + [part.iloc[[-1]]] * pad, ignore_index=True) if pad else part
+        batch = pad_rows(part, chunk)
         rows = part
         lane = row - i * chunk
     n_steps = int(rec.get("n_steps") or round(cfg.simulation.duration_s / cfg.simulation.dt_s))
-    sc = scenario_of(cfg)
+    engine = Engine.of(cfg)
+    sc = engine.scenario
     inputs = sc.inputs(batch)
     lane_inputs = jax.tree_util.tree_map(lambda a: np.asarray(a)[lane], inputs)
     dt = float(cfg.simulation.dt_s)
     if cfg.backend == "native":
-        from fallsweep.physics.native import rollouts_native_recorded
         res, out = rollouts_native_recorded(sc.static, sc.model, inputs, n_steps, sc.head,
                                             sc.torso, lane, every)
     else:
-        res, out = _replay_mjx(B, sc, inputs, n_steps, lane, every, dt, progress)
+        res, out = _replay_mjx(engine, inputs, n_steps, lane, every, dt, progress)
     res = {k: np.asarray(v)[: len(rows)] for k, v in res.items()}
     frame = results_frame(rows.reset_index(drop=True), res, sc)
     replayed = frame.iloc[lane]
@@ -260,7 +258,7 @@ def write_outputs(rp: Replay, out_dir, *, video: str | None = "gif") -> dict:
     ``forces.png``, ``candidate.xml`` (MJCF with keyframes start / final),
     ``trajectory.parquet`` and ``replay.json`` (source, row, exact, mismatching columns, and
     ``injury_risk``: injury_summary of the row).  Returns {name: path}."""
-    from fallsweep import plots, render
+    from fallsweep.viz import plots, render
 
     out = Path(out_dir)
     files = {"final": render.final_posture(rp, out / "final.png"),

@@ -1,0 +1,35 @@
+"""Every config in configs/ (presets, validation scenarios, the worked case's prior) builds its
+scenario and steps a few short falls (0.4 s: past every preset's push and set-up motion) to finite results (STYLE.md test layer 2).  On the native
+backend, whose physics tests/test_native.py and tests/test_native_forces.py hold to MJX's."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fallsweep.config import PRESETS, load_config
+from fallsweep.inverse.search import load_case
+from fallsweep.sweep import run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+FILES = sorted((ROOT / "configs").glob("*.toml")) + sorted((ROOT / "configs" / "validation").glob("*.toml"))
+SHORT = ["n_samples=3", "chunk_size=3", "simulation.duration_s=0.4", "backend=native"]
+
+
+def test_every_preset_file_is_a_preset():
+    assert {p.stem for p in (ROOT / "configs").glob("*.toml")} == set(PRESETS)
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_config_builds_and_steps(path, tmp_path):
+    cfg = load_config(path, SHORT + ["plan=random"] if load_config(path).plan == "grid" else SHORT)
+    df = run_sweep(cfg, output_dir=tmp_path, progress=False)
+    assert len(df) == cfg.n_falls and df["status"].isin(["ok", "not_at_rest"]).all()
+    num = df[[c for c in df.columns if c.startswith(("final.", "sim.")) and df[c].dtype.kind == "f"]]
+    assert np.isfinite(num.to_numpy()).all()
+
+
+def test_the_worked_case_prior_steps(tmp_path):
+    case = load_case(ROOT / "configs" / "cases" / "platform_3m.toml")
+    df = run_sweep(load_config(case.config, SHORT), output_dir=tmp_path, progress=False)
+    assert len(df) == 3 and df["status"].isin(["ok", "not_at_rest"]).all()
