@@ -149,9 +149,22 @@ class BodyVariant:
     table: pd.DataFrame
 
 
+def _on_host(method):
+    """Run ``method`` with JAX's default device the host CPU: the few eager JAX operations of a
+    scenario's set-up (default parameters, standing pair overlaps) then give the same float32
+    values on a GPU host as on a CPU one, and cost no GPU kernel compiles (seconds of a
+    first result on a GPU host, bench/RESULTS.md)."""
+    @functools.wraps(method)
+    def wrapped(*args, **kwargs):
+        with jax.default_device(jax.devices("cpu")[0]):
+            return method(*args, **kwargs)
+    return wrapped
+
+
 class Scenario:
     """One sweep's fixed context: base model, static maps, defaults; maps samples to inputs."""
 
+    @_on_host
     def __init__(self, subject: Subject, environment: Environment, dt: float, rom_set: str = "seed",
                  locked_dofs=(), no_contact_segments=(), backend: str = "mjx"):
         self.subject0 = subject
@@ -178,6 +191,7 @@ class Scenario:
     def _key(s: Subject):
         return (round(s.stature_m, 4), round(s.mass_kg, 3), s.sex)
 
+    @_on_host
     def _variant(self, s: Subject) -> BodyVariant:
         """Model fields of another subject; the DoF inertias (servo gains) scale with M H^2, as
         every de Leva inertia does."""
