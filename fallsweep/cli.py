@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 
 
 def _cmd_export(args) -> int:
@@ -29,7 +30,7 @@ def _cmd_run(args) -> int:
 
     cfg = load_config(args.config, _overrides(args))
     df = run_sweep(cfg, output_dir=args.output_dir, progress=not args.quiet,
-                   devices=args.devices, ray_address=args.ray)
+                   devices=args.devices, ray_address=args.ray, repair=args.repair)
     out = Path(args.output_dir or cfg.output_dir) / cfg.name / "results.parquet"
     print(results_io.table_summary(df, out))
     return 0
@@ -99,7 +100,8 @@ def _cmd_inverse(args) -> int:
 
     import pandas as pd
 
-    from fallsweep.inverse.search import check_options, inverse_search, load_case
+    from fallsweep.inverse.search import (check_destination, check_options, inverse_search,
+                                          load_case)
 
     case = load_case(args.case)
     sets = _overrides(args)
@@ -113,9 +115,12 @@ def _cmd_inverse(args) -> int:
     given = {k: getattr(args, k) for k in ("budget", "method", "seed")
              if getattr(args, k) is not None}
     opts = {**case.options, **check_options(given, "--")}
+    out = Path(args.output_dir or case.config.output_dir) / case.name
+    # before the search: a folder of another observation or config is refused at once
+    check_destination(out, case.config.hash(), case.observation, overwrite=args.overwrite)
     res = inverse_search(case.observation, case.config, progress=not args.quiet,
                          devices=args.devices, ray_address=args.ray, **opts)
-    out = res.save(Path(args.output_dir or case.config.output_dir) / case.name)
+    out = res.save(out, overwrite=args.overwrite)
     inv = res.record["inverse"]
     params = [c for c in res.ranked.columns if c.startswith("param.")
               and res.all[c].nunique() > 1]
@@ -165,6 +170,29 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _one_line_warning(show):
+    """showwarning that prints fallsweep's own warnings (ResultsWarning) as one line,
+    ``fallsweep: warning: ...``; others as ``show`` does."""
+    def one_line(message, category, filename, lineno, file=None, line=None):
+        if category.__name__ == "ResultsWarning":
+            print(f"fallsweep: warning: {message}", file=sys.stderr)
+        else:
+            show(message, category, filename, lineno, file, line)
+    return one_line
+
+
+def _resume_hint(args, argv) -> str:
+    """After Ctrl-C: what was kept and how to go on (one line)."""
+    import shlex
+
+    cmd = "fallsweep " + shlex.join(sys.argv[1:] if argv is None else list(argv))
+    if args.cmd in ("run", "demo"):
+        return f"the finished chunks are kept: run the same command to resume ({cmd})"
+    if args.cmd == "inverse":
+        return f"a search does not resume: run the same command to start it again ({cmd})"
+    return f"run the same command again ({cmd})"
+
+
 def main(argv=None) -> int:
     from fallsweep.config import keys_help
 
@@ -181,6 +209,10 @@ def main(argv=None) -> int:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--devices", default="all", metavar="all|N", help=_DEVICES_HELP)
     r.add_argument("--ray", default=None, metavar="ADDRESS", help=_RAY_HELP)
+    r.add_argument("--repair", action="store_true",
+                   help="recompute the chunks of the run folder that fail the check "
+                        "(truncated, corrupt, or of another run); without it such a chunk is "
+                        "an error that names it")
     r.set_defaults(fn=_cmd_run)
     rp = sub.add_parser("replay", help="re-simulate one row of a results table (checked bit for "
                                        "bit) and write its pictures, animation and MJCF")
@@ -225,6 +257,10 @@ def main(argv=None) -> int:
     inv.add_argument("--devices", default="all", metavar="all|N", help=_DEVICES_HELP)
     inv.add_argument("--ray", default=None, metavar="ADDRESS", help=_RAY_HELP)
     inv.add_argument("--quiet", action="store_true", help="no progress lines")
+    inv.add_argument("--overwrite", action="store_true",
+                     help="replace an earlier result of another observation or config in the "
+                          "case's folder (the same observation and config are always "
+                          "rewritten; other files there, e.g. report.html, are left as they are)")
     inv.set_defaults(fn=_cmd_inverse)
     e = sub.add_parser("export-mjcf", help="write the body as an MJCF file MuJoCo's viewer opens")
     e.add_argument("--stature", type=float, default=1.75, help="stature in m (1.0-2.2)")
@@ -253,7 +289,12 @@ def main(argv=None) -> int:
     rep.set_defaults(fn=_cmd_report)
     args = p.parse_args(argv)
     try:
-        return args.fn(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning(warnings.showwarning)
+            return args.fn(args)
+    except KeyboardInterrupt:
+        print(f"fallsweep: interrupted; {_resume_hint(args, argv)}", file=sys.stderr)
+        return 130
     except ValueError as exc:
         print(f"fallsweep: error: {exc}", file=sys.stderr)
         return 2

@@ -1322,6 +1322,12 @@ def write_report(case_dir, output=None, *, k: int = 5, render: bool = False) -> 
     if not d.is_dir():
         raise _not_result(d, "no such folder" if not d.exists() else "not a folder")
     if any((d / f).exists() for f in INVERSE_FILES):
+        from fallsweep import results as results_io
+        try:    # the files of one save, not the remains of an interrupted one
+            results_io.check_result_set(d, INVERSE_FILES,
+                                        "run `fallsweep inverse` again to rewrite it")
+        except results_io.ResultsError as exc:
+            raise ValueError(str(exc)) from None
         text = _inverse_report(d, int(k), bool(render))
     elif (d / "results.parquet").is_file():
         text = _sweep_report(d, int(k))

@@ -7,11 +7,21 @@ Layout of a run folder::
     <run_dir>/chunks/chunk-00000.parquet one file per finished chunk of falls
     <run_dir>/results.parquet           all chunks in order, written by ChunkStore.assemble
 
-Every file is written to a temporary file in its own folder and moved into place with
-``os.replace`` (atomic on POSIX and Windows), so a crash never leaves a half-written table under
-the final name: a chunk either exists complete or not at all, and a resumed run simply skips the
-chunks that exist.  The run record is stored in each Parquet schema's metadata under the key
-``b"fallsweep"`` as JSON, next to pandas' own metadata.
+Every file is written to a temporary file ``.<name>.<random>.tmp`` in its own folder (created
+with mode 0o666, so the user's umask decides who may read it, as for any file the user makes),
+flushed to disk and moved into place with ``os.replace`` (atomic on POSIX and Windows), after
+which the folder itself is fsynced (POSIX), so a crash never leaves a half-written table under
+the final name: a chunk either exists complete or not at all.  The run record is stored in each
+Parquet schema's metadata under the key ``b"fallsweep"`` as JSON, next to pandas' own metadata.
+
+A run folder is trusted only as far as it can be checked (:class:`ChunkStore`): every chunk
+records the config hash of its run and its index, and is checked against the run's ``run.json``
+when a run resumes (footer and metadata; all of it with ``repair``) and when the chunks are
+assembled; a folder with chunks but no ``run.json`` is refused; the temporary files of a killed
+writer are removed by the next one, which holds the folder's lock (:func:`folder_lock`) while it
+writes.  Files that belong together (an inverse search's tables) carry one ``result_set`` id in
+their records (:func:`check_result_set`), so a reader can tell a complete set from the remains
+of an interrupted save.
 
 ``results_frame`` turns a chunk's reductions into its table.  Pure Python (pyarrow, pandas,
 NumPy); never imports JAX or MuJoCo (versions are read with importlib.metadata).
@@ -19,14 +29,15 @@ NumPy); never imports JAX or MuJoCo (versions are read with importlib.metadata).
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import os
 import platform
 import re
+import secrets
 import socket
-import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from importlib import metadata as _metadata
 from pathlib import Path
 
@@ -40,9 +51,10 @@ from fallsweep.injury import risk_columns
 from fallsweep.physics.status import STATUS
 from fallsweep.posture import LABELS, label_code
 
-__all__ = ["METADATA_KEY", "ResultsError", "write_table_atomic", "read_table",
+__all__ = ["METADATA_KEY", "ResultsError", "ResultsWarning", "write_table_atomic", "read_table",
            "write_json_atomic", "run_record", "source_revision", "table_summary", "results_frame",
-           "ChunkStore"]
+           "ChunkStore", "folder_lock", "remove_orphans", "check_result_set", "read_record",
+           "current_versions", "REPAIR_HINT"]
 
 #: Schema-metadata key of the run record in every Parquet file fallsweep writes.
 METADATA_KEY = b"fallsweep"
@@ -52,8 +64,17 @@ _VERSIONED = ("fallsweep", "mujoco", "mujoco-mjx", "jax", "jaxlib", "numpy", "pa
               "scipy")
 
 
+#: how a damaged chunk is recomputed (the end of the error that names it)
+REPAIR_HINT = "`fallsweep run CONFIG --repair` (run_sweep(..., repair=True)) recomputes it"
+
+
 class ResultsError(RuntimeError):
     """A run folder or table that cannot be used; one line naming the file."""
+
+
+class ResultsWarning(UserWarning):
+    """Something a user should know about a run folder that does not stop the run (one line:
+    a resume under other package versions, chunks recomputed by ``repair``)."""
 
 
 def _json_default(o):
@@ -74,12 +95,45 @@ def _dumps(obj) -> str:
     return json.dumps(obj, default=_json_default, sort_keys=True)
 
 
+def _tmp_file(path: Path) -> Path:
+    """A new, empty temporary file ``.<name>.<random>.tmp`` next to ``path``, created with mode
+    0o666 less the umask (tempfile.mkstemp would make it 0600, unreadable to a colleague)."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    while True:
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
+        try:
+            os.close(os.open(tmp, flags, 0o666))
+            return tmp
+        except FileExistsError:   # pragma: no cover - 48 random bits
+            continue
+
+
+def _fsync_dir(d: Path) -> None:
+    """fsync a folder, so that a rename or a new entry in it survives a power cut (POSIX; a
+    file system that cannot is skipped)."""
+    if os.name != "posix":
+        return
+    try:
+        fd = os.open(d, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 def _atomic(path, write) -> Path:
-    """Call ``write(tmp_path)``, then move tmp onto ``path``; remove tmp on any failure."""
+    """Call ``write(tmp_path)``, fsync tmp, move it onto ``path`` and fsync the folder; remove
+    tmp on any failure (KeyboardInterrupt included)."""
     path = Path(path)
+    new_dir = not path.parent.is_dir()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    if new_dir:
+        _fsync_dir(path.parent.parent)
+    tmp = _tmp_file(path)
     try:
         write(tmp)
         with open(tmp, "rb+") as fh:
@@ -91,7 +145,86 @@ def _atomic(path, write) -> Path:
         except FileNotFoundError:
             pass
         raise
+    _fsync_dir(path.parent)
     return path
+
+
+def _orphan_re(names: Iterable[str]) -> re.Pattern:
+    """Temporary files of :func:`_atomic` for the final names ``names`` (regular expressions)."""
+    return re.compile(r"\.(?:" + "|".join(names) + r")\..+\.tmp")
+
+
+def remove_orphans(folder, names: Iterable[str]) -> list[Path]:
+    """Remove the temporary files a killed writer left in ``folder`` for the final file names
+    ``names`` (regular expressions, e.g. ``chunk-\\d{5,}\\.parquet``); returns them.  Call it
+    only while holding :func:`folder_lock` of ``folder`` (another writer's file would go)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    pat = _orphan_re(names)
+    gone = []
+    for p in folder.iterdir():
+        if pat.fullmatch(p.name) and p.is_file():
+            try:
+                p.unlink()
+                gone.append(p)
+            except FileNotFoundError:   # pragma: no cover - removed meanwhile
+                pass
+    return gone
+
+
+@contextlib.contextmanager
+def folder_lock(folder):
+    """Hold an exclusive lock on ``folder`` (flock of the folder itself: no lock file) while
+    writing into it; a second writer gets a one-line ResultsError at once.  Where the platform
+    or file system has no such locks (Windows, some network file systems) it does nothing."""
+    try:
+        import fcntl
+    except ImportError:   # pragma: no cover - Windows
+        yield
+        return
+    folder = Path(folder)
+    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ResultsError(f"{folder}: another fallsweep process is writing this folder; "
+                               f"wait for it to finish (or stop it), then run again") from None
+        except OSError:   # pragma: no cover - no locks on this file system
+            pass
+        yield
+    finally:
+        os.close(fd)      # releases the lock
+
+
+def _set_id(path: Path):
+    """The ``result_set`` id in the record of a file of a set (None: none), or ``...`` when the
+    file cannot be read (its reader names it)."""
+    try:
+        if path.suffix == ".parquet":
+            rec = read_record(path)
+        else:
+            rec = json.loads(path.read_text(encoding="utf-8")).get("record", {})
+        return (rec.get("result_set") or {}).get("id")
+    except (OSError, ValueError, AttributeError, ResultsError):
+        return ...
+
+
+def check_result_set(folder, names: Iterable[str], remedy: str = "write it again") -> None:
+    """Raise a one-line ResultsError unless the files ``names`` that exist in ``folder`` are of
+    one save: the same ``result_set`` id in each file's run record (a Parquet file's metadata,
+    a JSON file's ``record``), or no id in any (written before sets had ids).  Files that are
+    missing or cannot be read are left to their readers."""
+    folder = Path(folder)
+    ids = {n: _set_id(folder / n) for n in names if (folder / n).is_file()}
+    ids = {n: v for n, v in ids.items() if v is not ...}
+    if len(set(ids.values())) > 1:
+        first = next(iter(ids.values()))
+        odd = [n for n, v in ids.items() if v != first]
+        raise ResultsError(
+            f"{folder}: its files are of different saves ({', '.join(odd)} not of the same save "
+            f"as {next(iter(ids))}): an interrupted or concurrent save; {remedy}")
 
 
 def write_table_atomic(df: pd.DataFrame, path, metadata: Mapping | None = None) -> Path:
@@ -113,6 +246,16 @@ def read_table(path) -> tuple[pd.DataFrame, dict]:
         raise ResultsError(f"{path}: cannot read as Parquet ({exc})") from None
     raw = (table.schema.metadata or {}).get(METADATA_KEY)
     return table.to_pandas(), (json.loads(raw) if raw else {})
+
+
+def read_record(path) -> dict:
+    """The run record of a Parquet file written by :func:`write_table_atomic` ({} when it has
+    none), read from its footer alone (the table is not read)."""
+    try:
+        raw = (pq.read_schema(path).metadata or {}).get(METADATA_KEY)
+        return json.loads(raw) if raw else {}
+    except (OSError, pa.ArrowException, ValueError) as exc:
+        raise ResultsError(f"{path}: cannot read as Parquet ({_short(exc)})") from None
 
 
 def write_json_atomic(obj, path) -> Path:
@@ -281,13 +424,38 @@ def source_revision() -> dict | None:
         return None
 
 
+def current_versions() -> dict:
+    """The package versions a run record names (``versions``), of this process."""
+    return {**{d: _version(d) for d in _VERSIONED}, "python": platform.python_version()}
+
+
+def _short(exc: BaseException, k: int = 160) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= k else text[:k - 3] + "..."
+
+
+#: final names of the files in a run folder (regular expressions; their temporary files are
+#: orphans once no writer holds the folder)
+_RUN_FILES = (r"results\.parquet", r"run\.json")
+_CHUNK_FILES = (r"chunk-\d{5,}\.parquet",)
+#: files that mark a folder as another kind of result (an inverse search's)
+_FOREIGN_FILES = ("inverse.json", "all.parquet", "ranked.parquet")
+
+
 class ChunkStore:
     """Resumable chunked output of one run in ``run_dir``.
 
     ChunkStore(run_dir, config_hash, record): a new folder gets ``run.json`` = ``record``
     (default ``{"config_hash": config_hash}``); an existing one is resumed only when its
-    recorded hash equals ``config_hash`` (else ResultsError).  ``config_hash=None`` opens an
-    existing run without that check (to assemble or inspect it).
+    recorded hash equals ``config_hash`` (else ResultsError).  A folder that holds chunks or a
+    table but no ``run.json`` is refused (which config made them cannot be told).
+    ``config_hash=None`` opens an existing run without that check (to assemble or inspect it).
+
+    ``record`` is this process's record (its ``versions`` and ``source`` are written into every
+    chunk's metadata); ``resumed`` says whether ``run.json`` existed, and
+    :meth:`version_changes` what differs between the run's first record and this process.
+    Write chunks inside ``with store.writing():`` (the folder's lock; orphaned temporary files
+    of a killed writer are removed on entry).
     """
 
     def __init__(self, run_dir, config_hash: str | None = None, record: Mapping | None = None):
@@ -300,11 +468,17 @@ class ChunkStore:
         if record is not None and record.get("config_hash", config_hash) != config_hash:
             raise ResultsError(f"{self.record_path}: record's config_hash "
                                f"{record.get('config_hash')} differs from {config_hash}")
-        if self.record_path.exists():
+        self.current = {"versions": dict((record or {}).get("versions") or current_versions()),
+                        "source": (record or {}).get("source")}
+        self.resumed = self.record_path.exists()
+        if self.resumed:
             try:
                 self.record = json.loads(self.record_path.read_text(encoding="utf-8"))
-            except (OSError, json.JSONDecodeError) as exc:
-                raise ResultsError(f"{self.record_path}: unreadable run record ({exc})") from None
+                if not isinstance(self.record, dict) or "config_hash" not in self.record:
+                    raise ValueError("no config_hash in it")
+            except (OSError, ValueError) as exc:
+                raise ResultsError(f"{self.record_path}: unreadable run record ({_short(exc)}); "
+                                   f"remove {self.run_dir} or use another --output-dir") from None
             old = self.record.get("config_hash")
             if config_hash is not None and old != config_hash:
                 raise ResultsError(
@@ -315,38 +489,152 @@ class ChunkStore:
             raise ResultsError(f"{self.record_path}: no run record; give the config hash to "
                                f"start a run here")
         else:
+            self._refuse_unrecorded()
             self.record = {**dict(record or {}), "config_hash": config_hash}
             write_json_atomic(self.record, self.record_path)
         self.config_hash = self.record["config_hash"]
+
+    def _refuse_unrecorded(self) -> None:
+        """A folder without run.json that holds results: never reused, never mixed into."""
+        what = None
+        if self.done_chunks():
+            what = f"chunks ({self.chunk_dir})"
+        elif self.results_path.exists():
+            what = "a results.parquet"
+        else:
+            what = next((f"an inverse-search result ({f})" for f in _FOREIGN_FILES
+                         if (self.run_dir / f).exists()), None)
+        if what is not None:
+            raise ResultsError(
+                f"{self.run_dir}: holds {what} but no run.json, so the config that made it is "
+                f"unknown: refusing to reuse it; use another name (--set name=...) or "
+                f"--output-dir, or remove {self.run_dir}")
+
+    @contextlib.contextmanager
+    def writing(self):
+        """Hold the run folder's lock (:func:`folder_lock`) and remove the temporary files a
+        killed writer left behind; yields the store."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        with folder_lock(self.run_dir):
+            remove_orphans(self.run_dir, _RUN_FILES)
+            remove_orphans(self.chunk_dir, _CHUNK_FILES)
+            yield self
 
     def chunk_path(self, i: int) -> Path:
         return self.chunk_dir / f"chunk-{i:05d}.parquet"
 
     def done_chunks(self) -> set[int]:
-        """Indices of the chunks already written (complete by construction)."""
+        """Indices of the chunk files present (complete by construction unless damaged or put
+        there by hand: :meth:`check_chunk`)."""
         if not self.chunk_dir.is_dir():
             return set()
         return {int(m.group(1)) for p in self.chunk_dir.iterdir()
                 if (m := _CHUNK_RE.fullmatch(p.name))}
 
+    def check_chunk(self, i: int, n_rows: int | None = None, full: bool = False) -> str | None:
+        """None when chunk ``i`` is a readable chunk of this run (its recorded config hash and
+        index are this run's, ``n_rows`` rows when given), else why not (a phrase).  Reads the
+        footer and metadata only, or the whole file with ``full``."""
+        path = self.chunk_path(i)
+        try:
+            if full:
+                table = pq.read_table(path)
+                raw_meta, rows = table.schema.metadata, table.num_rows
+            else:
+                md = pq.read_metadata(path)
+                raw_meta, rows = md.metadata, md.num_rows
+        except (OSError, pa.ArrowException) as exc:
+            return f"unreadable: truncated or corrupt ({_short(exc)})"
+        return self._foreign(i, (raw_meta or {}).get(METADATA_KEY), rows, n_rows)
+
+    def _foreign(self, i, raw, rows, n_rows) -> str | None:
+        try:
+            meta = json.loads(raw) if raw else {}
+        except (ValueError, UnicodeDecodeError):
+            return "its run record is corrupt"
+        if not isinstance(meta, dict) or "config_hash" not in meta:
+            return "not a fallsweep chunk (no run record in its metadata)"
+        if meta["config_hash"] != self.config_hash:
+            return (f"a chunk of another run (config {meta['config_hash']}, this run is "
+                    f"{self.config_hash})")
+        if meta.get("chunk") != i:
+            return f"chunk {meta.get('chunk')} of its run, not chunk {i}"
+        if n_rows is not None and rows != n_rows:
+            return f"{rows} rows, chunk {i} of this run has {n_rows}"
+        return None
+
+    def check_chunks(self, indices: Iterable[int], chunk_size: int, n_samples: int,
+                     full: bool = False) -> dict[int, str]:
+        """{index: why} of the chunks ``indices`` that are not chunks of this run (at
+        ``chunk_size`` falls a chunk, ``n_samples`` falls in all); see :meth:`check_chunk`."""
+        bad = {}
+        n_chunks = -(-int(n_samples) // int(chunk_size))
+        for i in sorted(indices):
+            if i >= n_chunks:
+                bad[i] = f"beyond the {n_chunks} chunk(s) of this run"
+                continue
+            why = self.check_chunk(i, min(chunk_size, n_samples - i * chunk_size), full)
+            if why is not None:
+                bad[i] = why
+        return bad
+
+    def version_changes(self) -> list[str]:
+        """What differs between the run's first record and this process: package versions
+        (``jax 0.4.30 -> 0.4.31``) and the source commit; [] for a new run."""
+        if not self.resumed:
+            return []
+        old, now = self.record.get("versions") or {}, self.current["versions"]
+        out = [f"{k} {old.get(k)} -> {now.get(k)}" for k in sorted(set(old) | set(now))
+               if old.get(k) != now.get(k)]
+        a = (self.record.get("source") or {}).get("commit")
+        b = (self.current.get("source") or {}).get("commit")
+        if a and b and a != b:
+            out.append(f"source {a[:10]} -> {b[:10]}")
+        return out
+
     def write_chunk(self, i: int, df: pd.DataFrame, metadata: Mapping | None = None) -> Path:
-        """Write chunk ``i`` atomically (the table must have a ``sample_id`` column)."""
+        """Write chunk ``i`` atomically (the table must have a ``sample_id`` column); its
+        metadata records the chunk index, the run's config hash and this process's versions."""
         if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or i < 0:
             raise ResultsError(f"chunk index {i!r}: expected an integer >= 0")
         if "sample_id" not in df.columns:
             raise ResultsError(f"{self.chunk_path(int(i))}: the table has no sample_id column")
-        meta = {**dict(metadata or {}), "chunk": int(i), "config_hash": self.config_hash}
+        meta = {**dict(metadata or {}), "chunk": int(i), "config_hash": self.config_hash,
+                "versions": self.current["versions"]}
+        if self.current.get("source") is not None:
+            meta["source"] = self.current["source"]
         return write_table_atomic(df, self.chunk_path(int(i)), meta)
 
     def assemble(self, metadata: Mapping | None = None, n_samples: int | None = None
                  ) -> pd.DataFrame:
-        """Concatenate the chunks in index order, check that every sample_id 0..N-1 occurs
+        """Concatenate the chunks in index order, check that each is a chunk of this run
+        (config hash and index in its metadata) and that every sample_id 0..N-1 occurs
         exactly once (N = ``n_samples``, else the record's ``n_samples``, else max id + 1),
-        write ``results.parquet`` atomically and return the table."""
+        write ``results.parquet`` atomically and return the table.  Chunks made under other
+        package versions than the run's first are listed in the table's record
+        (``chunk_versions``)."""
         done = sorted(self.done_chunks())
         if not done:
             raise ResultsError(f"{self.chunk_dir}: no chunks to assemble")
-        frames = [read_table(self.chunk_path(i))[0] for i in done]
+        frames, groups = [], {}
+        first = {"versions": self.record.get("versions"),
+                 "source": (self.record.get("source") or {}).get("commit")}
+        for i in done:
+            path = self.chunk_path(i)
+            try:
+                table = pq.read_table(path)
+            except (OSError, pa.ArrowException) as exc:
+                raise ResultsError(f"{path}: unreadable: truncated or corrupt ({_short(exc)}); "
+                                   f"{REPAIR_HINT}") from None
+            raw = (table.schema.metadata or {}).get(METADATA_KEY)
+            why = self._foreign(i, raw, table.num_rows, None)
+            if why is not None:
+                raise ResultsError(f"{path}: {why}; remove it, or {REPAIR_HINT}")
+            meta = json.loads(raw)
+            made = {"versions": meta.get("versions", first["versions"]),
+                    "source": (meta.get("source") or {}).get("commit", first["source"])}
+            groups.setdefault(_dumps(made), (made, []))[1].append(i)
+            frames.append(table.to_pandas())
         df = pd.concat(frames, ignore_index=True)
         ids = df["sample_id"].to_numpy()
         n = n_samples if n_samples is not None else self.record.get("n_samples")
@@ -364,6 +652,8 @@ class ChunkStore:
                                f"{_ids(np.unique(outside))}")
         meta = {**self.record, **dict(metadata or {}), "config_hash": self.config_hash,
                 "chunks": len(done)}
+        if len(groups) > 1:
+            meta["chunk_versions"] = [{**made, "chunks": idx} for made, idx in groups.values()]
         write_table_atomic(df, self.results_path, meta)
         return df
 

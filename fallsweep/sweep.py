@@ -12,7 +12,10 @@ from __future__ import annotations
 
 from fallsweep import _jaxenv  # noqa: F401
 
+import datetime as _dt
+import socket
 import time
+import warnings
 from pathlib import Path
 
 import jax
@@ -31,13 +34,20 @@ class SweepInterrupted(RuntimeError):
 
 def run_sweep(config, overrides=(), *, output_dir=None, progress: bool = True,
               stop_after_chunks: int | None = None, devices="all",
-              ray_address: str | None = None) -> pd.DataFrame:
+              ray_address: str | None = None, repair: bool = False) -> pd.DataFrame:
     """Run (or resume) a sweep and return its results table (also in results.parquet).
 
     devices: local devices that run chunks, ``"all"`` (default; one on a one-device host), N
     (the first N) or a list of jax Devices; every device runs whole chunks of the same program,
     so the table does not depend on it (fallsweep.scaleout).  ray_address: run the chunks as
-    tasks on that Ray cluster (``"auto"``, ``host:port``, ``ray://...``, ``"local"``) instead."""
+    tasks on that Ray cluster (``"auto"``, ``host:port``, ``ray://...``, ``"local"``) instead.
+
+    A resumed run checks the chunks it finds (fallsweep.results.ChunkStore.check_chunks): one
+    that is truncated, corrupt or of another run is a one-line ResultsError naming it, unless
+    ``repair``: then every chunk that fails the (full) check is removed and recomputed, with a
+    ResultsWarning naming them.  Resuming under other package versions or another source
+    commit than the run's first chunks is a ResultsWarning; each chunk records its versions
+    (the table's record lists the groups under ``chunk_versions``)."""
     cfg = config if isinstance(config, SweepConfig) else load_config(config, overrides)
     devs = scaleout.resolve_devices(devices) if ray_address is None else None
     out_root = Path(output_dir if output_dir is not None else cfg.output_dir)
@@ -47,15 +57,14 @@ def run_sweep(config, overrides=(), *, output_dir=None, progress: bool = True,
     cluster = scaleout.RayExecutor(ray_address, cfg, n_steps) if ray_address is not None else None
     try:
         return _run_chunks(cfg, out_root, samples, engine, n_steps, devs, cluster, progress,
-                           stop_after_chunks)
+                           stop_after_chunks, repair)
     finally:
         if cluster is not None:
             cluster.close()
 
 
 def _run_chunks(cfg, out_root, samples, engine, n_steps, devs, cluster, progress,
-                stop_after_chunks):
-    n = len(samples)
+                stop_after_chunks, repair=False):
     run_dir = out_root / cfg.name
     where = cluster.describe() if cluster is not None else {"devices": [str(d) for d in devs]}
     record = results_io.run_record(cfg, {
@@ -64,6 +73,16 @@ def _run_chunks(cfg, out_root, samples, engine, n_steps, devs, cluster, progress
         "device": "cpu (MuJoCo C, all cores)" if cfg.backend == "native" else str(jax.devices()[0]),
         "n_steps": n_steps, "dt_s": cfg.simulation.dt_s, **where})
     store = results_io.ChunkStore(run_dir, cfg.hash(), record)
+    with store.writing():
+        return _write_chunks(store, cfg, samples, engine, n_steps, devs, cluster, progress,
+                             stop_after_chunks, repair)
+
+
+def _write_chunks(store, cfg, samples, engine, n_steps, devs, cluster, progress,
+                  stop_after_chunks, repair):
+    """The chunks of ``samples`` not yet in ``store`` (whose lock the caller holds), then the
+    assembled table."""
+    n = len(samples)
     chunk = store.record.get("chunk_size_resolved")
     if chunk is None:
         if cfg.chunk_size != "auto":
@@ -74,13 +93,40 @@ def _run_chunks(cfg, out_root, samples, engine, n_steps, devs, cluster, progress
         results_io.write_json_atomic(store.record, store.record_path)
     n_chunks = -(-n // chunk)
     done = store.done_chunks()
+    bad = store.check_chunks(done, chunk, n, full=repair)
+    if bad and not repair:
+        i, why = next(iter(bad.items()))
+        more = f" (and {len(bad) - 1} more chunk(s))" if len(bad) > 1 else ""
+        raise results_io.ResultsError(f"{store.chunk_path(i)}: {why}{more}; "
+                                      f"{results_io.REPAIR_HINT}")
+    if bad:
+        for i in bad:
+            store.chunk_path(i).unlink()
+        done -= set(bad)
+        warnings.warn(results_io.ResultsWarning(
+            f"{store.chunk_dir}: recomputing {len(bad)} damaged chunk(s): " + "; ".join(
+                f"{store.chunk_path(i).name} ({why})" for i, why in list(bad.items())[:3])
+            + (f"; +{len(bad) - 3} more" if len(bad) > 3 else "")), stacklevel=3)
+    todo = [i for i in range(n_chunks) if i not in done]
+    if store.resumed and todo:
+        changes = store.version_changes()
+        if changes:
+            warnings.warn(results_io.ResultsWarning(
+                f"{store.run_dir}: resuming under other versions than the run's first chunks "
+                f"({', '.join(changes)}): the table will hold chunks of both, each recording "
+                f"its versions (the table's record lists them under chunk_versions); for a "
+                f"table of one program, run it into another --output-dir"), stacklevel=3)
+        store.record.setdefault("resumes", []).append({
+            "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "hostname": socket.gethostname(), "chunks": len(todo),
+            "versions": store.current["versions"], "source": store.current["source"]})
+        results_io.write_json_atomic(store.record, store.record_path)
     bar = None
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=n, initial=min(len(done) * chunk, n), unit="fall", desc=cfg.name)
     written = 0
     t_start = time.perf_counter()
-    todo = [i for i in range(n_chunks) if i not in done]
     chunks = scaleout.iter_chunks(engine, samples, chunk, n_steps, todo, devs, cluster)
     try:
         for i, df, info in chunks:
@@ -91,11 +137,9 @@ def _run_chunks(cfg, out_root, samples, engine, n_steps, devs, cluster, progress
                 el = time.perf_counter() - t_start
                 bar.set_postfix(steps_per_s=f"{written * chunk * n_steps / max(el, 1e-9):.3g}")
             if stop_after_chunks is not None and written >= stop_after_chunks and written < len(todo):
-                if bar is not None:
-                    bar.close()
                 raise SweepInterrupted(f"stopped after {written} chunk(s) of {n_chunks}")
     finally:
         chunks.close()
-    if bar is not None:
-        bar.close()
+        if bar is not None:
+            bar.close()     # also on Ctrl-C: the message that follows starts on its own line
     return store.assemble({"n_chunks": n_chunks}, n_samples=n)

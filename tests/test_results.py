@@ -84,6 +84,8 @@ def test_chunk_store_resume_after_crash(tmp_path):
 
     again = ChunkStore(run, rec["config_hash"], rec)
     assert again.done_chunks() == {0, 2}
+    with again.writing():                                       # the next writer cleans up
+        assert not list((run / "chunks").glob("*.tmp"))
     assert again.record["created_utc"] == rec["created_utc"]   # the first record is kept
     with pytest.raises(ResultsError, match="missing: 4, 5, 6, 7"):
         again.assemble()
@@ -129,3 +131,31 @@ def test_chunk_store_needs_a_record_or_hash(tmp_path):
     with pytest.raises(ResultsError, match="no sample_id"):
         ChunkStore(tmp_path, "h").write_chunk(0, pd.DataFrame({"x": [1]}))
     assert results.METADATA_KEY == b"fallsweep"
+
+
+def test_chunk_checks_name_the_reason(tmp_path):
+    store = ChunkStore(tmp_path / "run", "h")
+    store.write_chunk(0, _frame([0, 1]))
+    store.write_chunk(1, _frame([2]))
+    assert store.check_chunks({0, 1}, 2, 3) == {}
+    ChunkStore(tmp_path / "other", "g").write_chunk(1, _frame([2]))
+    (tmp_path / "run" / "chunks" / "chunk-00001.parquet").write_bytes(
+        (tmp_path / "other" / "chunks" / "chunk-00001.parquet").read_bytes())
+    store.chunk_path(3).write_bytes(store.chunk_path(0).read_bytes())
+    bad = store.check_chunks(store.done_chunks(), 2, 3)
+    assert set(bad) == {1, 3} and "another run (config g" in bad[1] and "beyond" in bad[3]
+    assert store.check_chunk(0, n_rows=3) == "2 rows, chunk 0 of this run has 3"
+    store.chunk_path(0).write_bytes(b"PAR1")
+    assert store.check_chunk(0).startswith("unreadable: truncated or corrupt")
+    assert store.version_changes() == []                      # a new run
+
+
+def test_result_sets(tmp_path):
+    for name, set_id in (("a.parquet", "1"), ("b.parquet", "1")):
+        write_table_atomic(_frame([0]), tmp_path / name, {"result_set": {"id": set_id}})
+    results.check_result_set(tmp_path, ["a.parquet", "b.parquet", "missing.json"])
+    (tmp_path / "c.json").write_text(json.dumps({"record": {"result_set": {"id": "2"}}}))
+    with pytest.raises(ResultsError, match=r"c\.json not of the same save as a\.parquet"):
+        results.check_result_set(tmp_path, ["a.parquet", "b.parquet", "c.json"], "do X")
+    (tmp_path / "c.json").write_text("{broken")                # left to its reader
+    results.check_result_set(tmp_path, ["a.parquet", "c.json"])

@@ -30,6 +30,7 @@ import math
 import weakref
 import sys
 import time
+import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -166,23 +167,91 @@ class InverseResult:
     def best(self) -> pd.Series:
         return self.ranked.iloc[0]
 
-    def save(self, directory) -> Path:
+    def save(self, directory, *, overwrite: bool = False) -> Path:
         """Write all / ranked / posterior / intervals as Parquet (the record in each file's
-        metadata) and ``inverse.json`` (record, mode probabilities, intervals, best matches),
-        each file atomically.  Returns the folder."""
+        metadata) and ``inverse.json`` (record, mode probabilities, intervals, best matches)
+        into ``directory``, as one set: each file atomically, all five carrying one
+        ``result_set`` id in their record (``inverse.json`` last), so readers tell a complete
+        result from the remains of an interrupted save (fallsweep.results.check_result_set).
+        Temporary files a killed save left are removed.  A folder holding the result of
+        another observation or config is refused (fallsweep.results.ResultsError) unless
+        ``overwrite``; the same observation and config are rewritten.  Returns the folder."""
         d = Path(directory)
-        meta = _jsonable(self.record)
-        for name in ("all", "ranked", "posterior", "intervals"):
-            results_io.write_table_atomic(getattr(self, name), d / f"{name}.parquet", meta)
-        show = [c for c in self.ranked.columns
-                if c in ("search.rank", "sample_id", "disc.total", "status")
-                or c.startswith(("param.", "disc."))]
-        summary = {"record": self.record, "mode_probabilities": self.mode_probabilities,
-                   "categorical_probabilities": self.categorical_probabilities,
-                   "intervals": self.intervals.to_dict("records"),
-                   "ranked": self.ranked[show].to_dict("records")}
-        results_io.write_json_atomic(_jsonable(summary), d / "inverse.json")
+        check_destination(d, self.record.get("config_hash"),
+                          self.record.get("inverse", {}).get("observation"), overwrite=overwrite)
+        d.mkdir(parents=True, exist_ok=True)
+        with results_io.folder_lock(d):
+            results_io.remove_orphans(d, [n.replace(".", r"\.") for n in RESULT_FILES])
+            meta = {**_jsonable(self.record),
+                    "result_set": {"id": uuid.uuid4().hex, "files": list(RESULT_FILES)}}
+            for name in RESULT_FILES[:-1]:
+                results_io.write_table_atomic(getattr(self, name.split(".")[0]), d / name, meta)
+            show = [c for c in self.ranked.columns
+                    if c in ("search.rank", "sample_id", "disc.total", "status")
+                    or c.startswith(("param.", "disc."))]
+            summary = {"record": meta, "mode_probabilities": self.mode_probabilities,
+                       "categorical_probabilities": self.categorical_probabilities,
+                       "intervals": self.intervals.to_dict("records"),
+                       "ranked": self.ranked[show].to_dict("records")}
+            results_io.write_json_atomic(_jsonable(summary), d / "inverse.json")
         return d
+
+
+#: the files of an inverse-search result folder, written as a set (inverse.json last)
+RESULT_FILES = ("all.parquet", "ranked.parquet", "posterior.parquet", "intervals.parquet",
+                "inverse.json")
+
+
+def _normal(obj):
+    """``obj`` as its JSON text gives it back (how a saved record compares)."""
+    return json.loads(results_io._dumps(_jsonable(obj)))
+
+
+def check_destination(directory, config_hash, observation, *, overwrite: bool = False) -> None:
+    """Refuse (fallsweep.results.ResultsError, one line) to write an inverse result into
+    ``directory`` when it holds a sweep's run, or the result of another observation or config
+    (``config_hash``: SweepConfig.hash(); ``observation``: Observation.to_dict() or an
+    Observation) unless ``overwrite``.  A missing or empty folder, or one holding the result of
+    the same observation and config, passes.  ``fallsweep inverse`` calls it before searching."""
+    d = Path(directory)
+    if hasattr(observation, "to_dict"):
+        observation = observation.to_dict()
+    if d.exists() and not d.is_dir():
+        raise results_io.ResultsError(f"{d}: not a folder; give another case name or "
+                                      f"--output-dir")
+    if (d / "run.json").exists() or (d / "chunks").is_dir() or (d / "results.parquet").exists():
+        raise results_io.ResultsError(
+            f"{d}: holds a sweep's run (run.json, chunks or results.parquet): an inverse result "
+            f"is not written into it; use another case name or --output-dir")
+    present = [n for n in RESULT_FILES if (d / n).is_file()]
+    if not present or overwrite:
+        return
+    old = None
+    for name in ("inverse.json", *RESULT_FILES[:-1]):
+        if name not in present:
+            continue
+        try:
+            old = (json.loads((d / name).read_text(encoding="utf-8"))["record"]
+                   if name.endswith(".json") else results_io.read_record(d / name))
+        except (OSError, ValueError, KeyError, TypeError, results_io.ResultsError):
+            continue
+        if isinstance(old, dict) and "config_hash" in old:
+            break
+        old = None
+    how = ("use another case name or --output-dir, or --overwrite (overwrite=True) to replace "
+           "it")
+    if old is None:
+        raise results_io.ResultsError(
+            f"{d}: holds an inverse result ({', '.join(present)}) whose observation and config "
+            f"cannot be read, so it is not replaced silently; {how}")
+    if old.get("config_hash") != config_hash:
+        raise results_io.ResultsError(
+            f"{d}: holds the inverse result of another config ({old.get('config_hash')}, this "
+            f"search is {config_hash}); refusing to overwrite it: {how}")
+    if _normal((old.get("inverse") or {}).get("observation")) != _normal(observation):
+        raise results_io.ResultsError(
+            f"{d}: holds the inverse result of another observation (config {config_hash} is "
+            f"the same); refusing to overwrite it: {how}")
 
 
 def _jsonable(o):

@@ -132,7 +132,9 @@ def _samples_of(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def load_table(path) -> tuple[pd.DataFrame, dict, Path]:
-    """(table, run record, file) of a results table; ``path`` may be a run folder."""
+    """(table, run record, file) of a results table; ``path`` may be a run folder.  A table of
+    an inverse result must be of one save with the other files of its folder
+    (fallsweep.results.check_result_set): the remains of an interrupted save are an error."""
     p = Path(path)
     if p.is_dir():
         for name in ("results.parquet", "ranked.parquet", "all.parquet"):
@@ -140,12 +142,23 @@ def load_table(path) -> tuple[pd.DataFrame, dict, Path]:
                 p = p / name
                 break
         else:
-            raise ReplayError(f"{path}: no results.parquet, ranked.parquet or all.parquet in it")
+            unfinished = (p / "run.json").exists() or (p / "chunks").is_dir()
+            raise ReplayError(f"{path}: no results.parquet, ranked.parquet or all.parquet in it"
+                              + ("; the sweep has not finished: run it again to resume"
+                                 if unfinished else ""))
     if not p.exists():
         raise ReplayError(f"{path}: no such results table")
     df, rec = results_io.read_table(p)
     if "config" not in rec:
         raise ReplayError(f"{p}: no fallsweep run record in its metadata (not a results table)")
+    rs = rec.get("result_set")
+    files = rs.get("files") if isinstance(rs, dict) else None
+    if isinstance(files, list) and files:
+        try:
+            results_io.check_result_set(p.parent, [str(f) for f in files],
+                                        "run `fallsweep inverse` again to rewrite it")
+        except results_io.ResultsError as exc:
+            raise ReplayError(str(exc)) from None
     return df, rec, p
 
 
