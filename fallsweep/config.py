@@ -30,8 +30,35 @@ Overrides (``--set`` on the command line) use the same dotted keys as the file::
                                             "space.push_force_N.values=[100, 200]"])
 
 The value after ``=`` is read as a TOML value (number, string, array, inline table, boolean);
-anything TOML cannot read is taken as a bare string.  Optional keys (``environment.*``) take
-``none`` to unset them.
+anything TOML cannot read is taken as a bare string, and a key that takes a string (``name``,
+``output_dir``, a choice, a categorical parameter's value) takes the text as written
+(``--set name=2024`` is the name "2024").  Optional keys (``environment.*``) take ``none`` to
+unset them.  An override is one line (a value with a line break is an error).
+
+What a user can rely on (issue 18):
+
+* Files are UTF-8 (a UTF-8 byte-order mark is accepted); UTF-16/32, Latin-1 and the like, a NUL
+  byte, invalid TOML, nesting deeper than a config needs, an integer beyond Python's 4300
+  digits or a file over MAX_CONFIG_BYTES are one-line errors naming the file.
+* Something must be swept: an empty file (blanks, comments, ``/dev/null``) and a file without
+  ``[space]`` (unless an override sets ``space.*``) are errors naming the file; an empty
+  ``space`` table is an error from any source.  A dict without ``space`` loads (the inverse
+  search's scene, a base for overrides) but fallsweep.space refuses to sample it.  A space of
+  fixed values only is allowed (one fall, or n_samples copies).
+* ``name`` is 1-NAME_MAX letters, digits and ``_ . -`` not starting with ``.`` or ``-``: the
+  run folder ``<output_dir>/<name>`` is always a folder inside output_dir (never ``.``,
+  ``..``, a hidden folder or an option).
+* ``output_dir``: ``~`` and ``~user`` are expanded when the config is validated, so the
+  validated config, its hash and run.json hold the expanded path and every reader sees one
+  folder; no control characters, at most 1000 characters and 255 bytes a part.  Where a run
+  writes, :func:`check_output_dir` also refuses an existing non-folder (``/dev/null``), a path
+  under a file, an unwritable folder and anything in /proc, /sys or /dev (``/dev/shm`` is
+  allowed); it is not checked at load, since a recorded config is loaded on other machines.
+* At most MAX_FALLS (10^8) falls: ``n_samples``, and the rows of a grid plan.
+* Messages are one line: echoed values are cut after fallsweep.errors.SHOW_LIMIT characters
+  and keys after 100, an integer too long to print is given by its digit count.
+* NumPy numbers and arrays (``np.int64``, ``np.float32``, ``ndarray``) are Python numbers and
+  lists (the float32 value as it is); a NumPy bool is a bool, not a number.
 
 This module is pure Python (stdlib, the pure-Python DoF and segment tables, fallsweep.space); it
 never imports JAX or MuJoCo.
@@ -39,11 +66,12 @@ never imports JAX or MuJoCo.
 
 from __future__ import annotations
 
-import copy
+import codecs
 import dataclasses
 import hashlib
 import json
 import math
+import os
 import re
 import textwrap
 import tomllib
@@ -56,15 +84,16 @@ from typing import Any
 from fallsweep.body.joints import DOFS, DOF_NAMES
 from fallsweep.body.segments import SEGMENTS
 from fallsweep.errors import InputError, allowed as _allowed, check_number as _check_number
-from fallsweep.errors import fail as _fail, num as _num, suggest as _suggest
-from fallsweep.space import (MODE_INACTIVE, NORMAL_SD_MARGIN, PARAMETER_FAMILIES, PARAMETERS,
-                             Param, check_value, flatten_space, parameter, spec_kind,
+from fallsweep.errors import fail as _fail, key_text as _key_text, num as _num, plain as _plain
+from fallsweep.errors import show as _show, suggest as _suggest
+from fallsweep.space import (MAX_FALLS, MODE_INACTIVE, NORMAL_SD_MARGIN, PARAMETER_FAMILIES,
+                             PARAMETERS, Param, check_value, flatten_space, parameter, spec_kind,
                              spec_support, validate_space)
 
 __all__ = [
     "ConfigError", "Field", "SCHEMA", "PRESETS", "SweepConfig", "load_config", "parse_override",
     "apply_overrides", "CONFIG_DIR", "SimulationConfig", "SubjectConfig", "EnvironmentConfig",
-    "keys_help",
+    "keys_help", "check_name", "check_output_dir", "NAME_MAX", "MAX_CONFIG_BYTES",
     # re-exported from fallsweep.space (the parameter space lives there)
     "Param", "PARAMETERS", "PARAMETER_FAMILIES", "parameter", "validate_space", "spec_kind",
     "spec_support", "NORMAL_SD_MARGIN",
@@ -110,17 +139,28 @@ def _param_field(name: str, kind: str, default, doc: str) -> Field:
     return Field(kind, default, doc, p.unit, (p.lo, p.hi), p.lo_open, param=name)
 
 
-_NAME_RE = r"[A-Za-z0-9_.-]+"
+#: a run name: letters, digits and _ . -, not starting with . or - (so never ".", "..", a
+#: hidden folder or an option), at most NAME_MAX characters; it names the run folder
+_NAME_RE = r"[A-Za-z0-9_][A-Za-z0-9_.-]*"
+NAME_MAX = 100
+#: longest output_dir, and longest folder name in it (the file systems' NAME_MAX, bytes)
+_PATH_MAX, _PART_MAX = 1000, 255
+#: folders no run is written into (virtual file systems); /dev/shm is a real tmpfs
+_SYSTEM_DIRS = ("/proc", "/sys", "/dev")
+_SYSTEM_OK = ("/dev/shm",)
+#: largest config file read
+MAX_CONFIG_BYTES = 16 * 2 ** 20
 _JOINT_NAMES = tuple(dict.fromkeys(d.joint for d in DOFS))
 
 #: The whole configuration schema.  A value that is a dict is a section.
 SCHEMA: dict[str, Any] = {
-    "name": Field("str", "sweep", "run name, used for the run folder (letters, digits, _ . -)",
-                  pattern=_NAME_RE),
+    "name": Field("name", "sweep",
+                  f"run name, the run folder under output_dir (1-{NAME_MAX} letters, digits, "
+                  "_ . -, not starting with . or -)", pattern=_NAME_RE),
     "seed": Field("int", 0, "seed of the sampling plan (random, sobol, lhs)",
                   bounds=(0, 2 ** 63 - 1)),
     "n_samples": Field("int", 256, "number of falls for random/sobol/lhs plans (ignored by grid)",
-                       bounds=(1, 100_000_000)),
+                       bounds=(1, MAX_FALLS)),
     "plan": Field("choice", "random", "sampling plan of the space (fallsweep.space)",
                   choices=("grid", "random", "sobol", "lhs")),
     "chunk_size": Field("int_or_auto", "auto",
@@ -130,7 +170,9 @@ SCHEMA: dict[str, Any] = {
                      "simulation back end: \"mjx\" (JAX on MuJoCo MJX: CPU or GPU, float32) or "
                      "\"native\" (MuJoCo C with the same laws compiled, float64, all CPU cores; "
                      "fallsweep.physics.native)", choices=("mjx", "native")),
-    "output_dir": Field("str", "results", "folder under which the run folder is created"),
+    "output_dir": Field("path", "results",
+                        "folder under which the run folder is created (~ is expanded; "
+                        "relative to the working folder)"),
     "simulation": {
         "duration_s": Field("float", 3.0, "simulated time of each fall", "s", (0.05, 30.0)),
         "dt_s": Field("float", 5.0e-4, "integration time step (fallsweep.body.builder)", "s",
@@ -178,14 +220,99 @@ _RAILING_RADIUS_M = (0.0, 1.0)  # exclusive lower bound
 # Fixed sections
 # --------------------------------------------------------------------------------------------
 
+def check_name(key: str, v) -> str:
+    """A run name (the key ``name``): 1-NAME_MAX letters, digits and _ . -, not starting with
+    . or -, so ``<output_dir>/<name>`` is always a folder inside output_dir."""
+    if not isinstance(v, str):
+        _fail(key, f"expected a string, got {_show(v)}")
+    if not v:
+        _fail(key, "is empty; a run name is letters, digits and _ . - (the run folder)")
+    if len(v) > NAME_MAX:
+        _fail(key, f"{_show(v)} is {len(v)} characters long; a run name has at most {NAME_MAX}")
+    if not re.fullmatch(_NAME_RE, v):
+        first = " and may not start with . or -" if re.fullmatch(r"[A-Za-z0-9_.-]+", v) else ""
+        _fail(key, f"{_show(v)} is not allowed: a run name may contain only letters, digits "
+                   f"and _ . -{first} (it names the run folder under output_dir)")
+    return v
+
+
+def _check_path_text(key: str, v) -> str:
+    """The lexical checks of a folder path: a non-empty string without control characters,
+    at most _PATH_MAX characters and _PART_MAX bytes a part, ``~`` expanded."""
+    if not isinstance(v, str):
+        _fail(key, f"expected a folder path (a string), got {_show(v)}")
+    if not v.strip():
+        _fail(key, "is empty; give a folder, e.g. results")
+    if any(not c.isprintable() for c in v):
+        bad = next(c for c in v if not c.isprintable())
+        _fail(key, f"{_show(v)} contains the control character {bad!r}; a folder path is "
+                   "printable text")
+    if len(v) > _PATH_MAX:
+        _fail(key, f"{_show(v)} is {len(v)} characters long; at most {_PATH_MAX}")
+    if v.startswith("~"):
+        expanded = os.path.expanduser(v)
+        if expanded.startswith("~"):
+            _fail(key, f"{_show(v)}: cannot expand {v.split('/')[0]} (no such user, or no "
+                       "home folder)")
+        v = expanded
+    for part in Path(v).parts:
+        if len(part.encode("utf-8", "surrogateescape")) > _PART_MAX:
+            _fail(key, f"a folder name of {len(part)} characters ({_show(part)}) is longer "
+                       f"than the {_PART_MAX} bytes a file system allows")
+    return v
+
+
+def check_output_dir(path, key: str = "output_dir", name: str | None = None) -> Path:
+    """The folder a run is written under, checked where it is about to be created (not when
+    a config is loaded: a recorded config is loaded on other machines too): the lexical
+    checks of the key ``output_dir`` (``~`` expanded), then it must be a folder or be
+    creatable as one, writable, and not in /proc, /sys or /dev (/dev/shm is allowed); with
+    ``name``, ``<path>/<name>`` must not be a file.  Returns the path (``~`` expanded, not
+    resolved).  InputError naming ``key``."""
+    text = _check_path_text(key, os.fspath(path) if isinstance(path, os.PathLike) else path)
+    p = Path(text)
+    if p.exists() and not p.is_dir():
+        _fail(key, f"{_show(text)} exists and is not a folder")
+    real = os.path.realpath(p)
+    for top in _SYSTEM_DIRS:
+        inside = real == top or real.startswith(top + "/")
+        if inside and not any(real == ok or real.startswith(ok + "/") for ok in _SYSTEM_OK):
+            via = f" (it resolves to {_show(real)})" if real != text else ""
+            _fail(key, f"{_show(text)} is in {top}, a system folder{via}; give a folder of "
+                       "your own, e.g. results")
+    probe = p
+    while not probe.exists():
+        if probe.is_symlink():
+            _fail(key, f"{_show(str(probe))} is a broken symbolic link")
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists():
+        if not probe.is_dir():
+            _fail(key, f"{_show(text)} cannot be created: {_show(str(probe))} is a file, "
+                       "not a folder")
+        if not os.access(probe, os.W_OK | os.X_OK):
+            _fail(key, f"{_show(text)} is not writable (no write permission on "
+                       f"{_show(str(probe))})")
+    if name is not None:
+        run = p / check_name("name", name)
+        if run.exists() and not run.is_dir():
+            _fail("name", f"{_show(str(run))} exists and is not a folder")
+    return p
+
+
 def _check_field(key: str, f: Field, v):
+    if f.kind == "name":
+        return check_name(key, v)
+    if f.kind == "path":
+        return _check_path_text(key, v)
     if f.kind == "int" or (f.kind == "int_or_auto" and v != "auto"):
         if isinstance(v, bool) or not isinstance(v, int):
             extra = ' or "auto"' if f.kind == "int_or_auto" else ""
-            _fail(key, f"expected an integer{extra}, got {v!r}")
+            _fail(key, f"expected an integer{extra}, got {_show(v)}")
         lo, hi = f.bounds
         if not lo <= v <= hi:
-            _fail(key, f"{v} is outside the allowed {_allowed(lo, hi, f.unit)}")
+            _fail(key, f"{_show(v)} is outside the allowed {_allowed(lo, hi, f.unit)}")
         return v
     if f.kind == "int_or_auto":
         return v
@@ -197,28 +324,28 @@ def _check_field(key: str, f: Field, v):
         return None
     if f.kind in ("str", "choice"):
         if not isinstance(v, str):
-            _fail(key, f"expected a string, got {v!r}")
+            _fail(key, f"expected a string, got {_show(v)}")
         if f.kind == "choice" and v not in f.choices:
-            _fail(key, f"{v!r} is not allowed; allowed: {', '.join(f.choices)}"
+            _fail(key, f"{_show(v)} is not allowed; allowed: {', '.join(f.choices)}"
                        f"{_suggest(v, f.choices)}")
         if f.pattern and not re.fullmatch(f.pattern, v):
-            _fail(key, f"{v!r} may contain only letters, digits and _ . -")
+            _fail(key, f"{_show(v)} may contain only letters, digits and _ . -")
         return v
     if f.kind == "railing_or_none":
         if v is None:
             return None
         if not isinstance(v, (list, tuple)) or len(v) != 3:
-            _fail(key, f"expected [x_m, z_m, radius_m], got {v!r}")
+            _fail(key, f"expected [x_m, z_m, radius_m], got {_show(v)}")
         x = _check_number(f"{key}[0]", v[0], *f.bounds, "m")
         z = _check_number(f"{key}[1]", v[1], *f.bounds, "m")
         r = _check_number(f"{key}[2]", v[2], *_RAILING_RADIUS_M, "m", lo_open=True)
         return (x, z, r)
     if f.kind == "names":
         if isinstance(v, str) or not isinstance(v, (list, tuple)):
-            _fail(key, f"expected a list of names, got {v!r}")
+            _fail(key, f"expected a list of names, got {_show(v)}")
         for x in v:
             if not isinstance(x, str) or x not in f.choices:
-                _fail(key, f"{x!r} is not allowed; allowed: {', '.join(f.choices)}"
+                _fail(key, f"{_show(x)} is not allowed; allowed: {', '.join(f.choices)}"
                            f"{_suggest(str(x), f.choices)}")
         return tuple(v)
     raise AssertionError(f.kind)  # pragma: no cover
@@ -229,7 +356,7 @@ _NONE_STRINGS = ("none", "null")
 
 def _check_section(prefix: str, schema: dict, raw) -> dict:
     if not isinstance(raw, Mapping):
-        _fail(prefix, f"expected a table, got {raw!r}")
+        _fail(prefix, f"expected a table, got {_show(raw)}")
     for k in raw:
         if k not in schema:
             _fail(f"{prefix}.{k}", f"unknown key; allowed: {', '.join(schema)}"
@@ -315,7 +442,13 @@ class SweepConfig:
         return tuple(k for k, v in self.space.items() if spec_kind(v) != "fixed")
 
 
-def _validate(raw: Mapping) -> SweepConfig:
+_NOTHING_SWEPT = ("name at least one parameter, e.g. push_force_N = {range = [100, 500]} "
+                  "(a fixed value, e.g. pitch_deg = 5, for a single fall)")
+
+
+def _validate(raw: Mapping, source: str | None = None) -> SweepConfig:
+    """``raw``: a plain dict (apply_overrides made it); ``source``: the file it was read
+    from (a file must give a [space] table)."""
     if not isinstance(raw, Mapping):
         _fail("config", f"expected a table, got {type(raw).__name__}")
     for k in raw:
@@ -326,6 +459,12 @@ def _validate(raw: Mapping) -> SweepConfig:
         if isinstance(f, Field):
             top[k] = _check_field(k, f, raw.get(k, f.default))
     secs = {s: _check_section(s, SCHEMA[s], raw.get(s, {})) for s in _SECTIONS}
+    if "space" not in raw:
+        if source is not None:
+            raise InputError(f"{source}: no [space] table, so nothing is swept; "
+                             f"{_NOTHING_SWEPT}")
+    elif not flatten_space(raw["space"]):
+        _fail("space", f"the table is empty, so nothing is swept; {_NOTHING_SWEPT}")
     space = validate_space(raw.get("space", {}), top["plan"], secs["simulation"]["rom_set"],
                            secs["simulation"]["duration_s"])
     return SweepConfig(
@@ -346,17 +485,92 @@ def _thaw(spec: Mapping) -> dict:
 # Overrides
 # --------------------------------------------------------------------------------------------
 
+_DIGITS = re.compile(r"[0-9][0-9_]{4299,}")
+
+
+def _toml_value_error(key: str, text: str, exc: ValueError):
+    """The one-line error of a TOML text that tomllib refuses with a plain ValueError (an
+    integer beyond Python's 4300-digit limit of int())."""
+    m = _DIGITS.search(text)
+    if m is None:
+        raise InputError(f"{key}: cannot read a value ({_show(str(exc), 120)})") from None
+    line = text.count("\n", 0, m.start()) + 1
+    where = f"line {line}: " if "\n" in text else ""
+    digits = len(m.group().replace("_", ""))
+    raise InputError(f"{key}: {where}an integer of {digits} digits; Python reads at most 4300 "
+                     f"(no config value needs more than 19)") from None
+
+
+def _nested_error(key: str):
+    raise InputError(f"{key}: nested too deeply (inline tables or arrays inside each other); "
+                     f"a config needs at most 4 levels") from None
+
+
 def parse_override(text: str) -> tuple[str, Any]:
-    """``"a.b=VALUE"`` -> ("a.b", value read as TOML, else the bare string)."""
+    """``"a.b=VALUE"`` -> ("a.b", value read as TOML, else the bare string); one line."""
+    key, value, _ = _parse_override(text)
+    return key, value
+
+
+def _parse_override(text: str) -> tuple[str, Any, str]:
+    """(key, value read as TOML, the value's text)."""
+    if not isinstance(text, str):
+        _fail("overrides", f"expected a KEY=VALUE string, got {_show(text)}")
     key, eq, value = text.partition("=")
     key, value = key.strip(), value.strip()
     if not eq or not key:
-        _fail(repr(text), "an override is KEY=VALUE, e.g. subject.stature_m=1.80")
+        _fail(_show(text), "an override is KEY=VALUE, e.g. subject.stature_m=1.80")
+    if "\n" in value or "\r" in value:
+        _fail(key, "the value has a line break; an override is one line KEY=VALUE")
     try:
         parsed = tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
         parsed = value
-    return key, parsed
+    except RecursionError:
+        _nested_error(_key_text(key))
+    except ValueError as exc:
+        _toml_value_error(_key_text(key), value, exc)
+    return key, parsed, value
+
+
+_TEXT_KINDS = ("name", "path", "str", "choice")
+
+
+def _wants_text(parts: list[str]) -> bool:
+    """Whether the dotted key names a string: a name, folder or choice key, or a categorical
+    parameter's fixed value (``--set name=2024`` is the name "2024", not a number)."""
+    if len(parts) == 1:
+        f = SCHEMA.get(parts[0])
+        return isinstance(f, Field) and f.kind in _TEXT_KINDS
+    if len(parts) == 2 and isinstance(SCHEMA.get(parts[0]), dict):
+        f = SCHEMA[parts[0]].get(parts[1])
+        return isinstance(f, Field) and f.kind in _TEXT_KINDS
+    if parts[0] == "space" and len(parts) >= 2:
+        rest = parts[1:]
+        if rest[0] in PARAMETER_FAMILIES:
+            return False                            # joint./drive. angles are numbers
+        p = PARAMETERS.get(rest[0])
+        return p is not None and p.categorical and rest[1:] in ([], ["value"])
+    return False
+
+
+def _override_list(overrides) -> list:
+    """The overrides as a list of "KEY=VALUE" strings and (key, value) pairs."""
+    if overrides is None:
+        return []
+    what = "expected a list of KEY=VALUE strings"
+    if isinstance(overrides, (str, bytes)):
+        _fail("overrides", f"{what}, got one string {_show(overrides)}; write [...]")
+    try:
+        items = list(overrides)
+    except TypeError:
+        _fail("overrides", f"{what}, got {_show(overrides)}")
+    for item in items:
+        ok = isinstance(item, str) or (isinstance(item, (tuple, list)) and len(item) == 2
+                                       and isinstance(item[0], str))
+        if not ok:
+            _fail("overrides", f"{what} or (key, value) pairs, got {_show(item)}")
+    return items
 
 
 _DIST_FIELDS = ("range", "dist", "mean", "sd")
@@ -387,12 +601,24 @@ def apply_overrides(raw: Mapping, overrides=()) -> dict:
 
     ``space.<name>.<field>`` replaces the parameter's spec, except that range/dist/mean/sd
     refine an existing distribution spec (so ``space.pitch_deg.sd=3`` keeps its mean)."""
-    out = copy.deepcopy(dict(raw))
+    if not isinstance(raw, Mapping):
+        _fail("config", f"expected a table, got {_show(raw)}")
+    out = _plain(raw, "")          # a copy; NumPy values as Python numbers and lists
     if "space" in out:
         out["space"] = flatten_space(out["space"])
-    for text in overrides:
-        key, value = parse_override(text) if isinstance(text, str) else text
+    for text in _override_list(overrides):
+        if isinstance(text, str):
+            key, value, given = _parse_override(text)
+            if not isinstance(value, str) and not isinstance(value, (list, dict)) \
+                    and _wants_text(key.split(".")):
+                value = given                       # a bare number or bool as the text
+        else:
+            key, value = text[0].strip(), _plain(text[1], text[0])
         parts = key.split(".")
+        if not all(p.strip() for p in parts):
+            _fail(key, "an empty part in the dotted key; write e.g. space.push_force_N=300")
+        if len(parts) > 6:
+            _fail(key, "too many parts in the dotted key (a config key has at most 4)")
         if parts[0] == "space":
             space = out.setdefault("space", {})
             if not isinstance(space, dict):
@@ -417,14 +643,55 @@ def apply_overrides(raw: Mapping, overrides=()) -> dict:
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
 
+_OTHER_BOMS = ((codecs.BOM_UTF32_LE, "UTF-32"), (codecs.BOM_UTF32_BE, "UTF-32"),
+               (codecs.BOM_UTF16_LE, "UTF-16"), (codecs.BOM_UTF16_BE, "UTF-16"))
+
+
+def _decode(where: str, data: bytes) -> str:
+    """A config file's text: UTF-8 (a UTF-8 byte-order mark, as some editors write, is
+    dropped); anything else is a one-line error naming the file."""
+    if data.startswith(codecs.BOM_UTF8):
+        data = data[len(codecs.BOM_UTF8):]
+    for bom, enc in _OTHER_BOMS:
+        if data.startswith(bom):
+            raise InputError(f"{where}: the file is {enc} (it starts with a {enc} byte-order "
+                             f"mark); config files must be UTF-8: save it as UTF-8")
+    if b"\x00" in data:
+        line = data.count(b"\n", 0, data.index(b"\x00")) + 1
+        raise InputError(f"{where}: the file has a NUL byte at line {line} (UTF-16 without a "
+                         f"byte-order mark?); config files must be UTF-8 text")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        col = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise InputError(f"{where}: the file is not UTF-8 (byte 0x{data[exc.start]:02x} at line "
+                         f"{line}, column {col}); config files must be UTF-8: save it as UTF-8 "
+                         f"(it may be Latin-1, Windows-1252 or UTF-16)") from None
+    return text
+
+
 def _read_toml(path: Path) -> dict:
+    """A TOML file (a config, a preset): a one-line InputError naming the file when it
+    cannot be read, is larger than MAX_CONFIG_BYTES, is not UTF-8 or not TOML."""
+    where = _key_text(str(path), 300)
     try:
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from None
+            data = fh.read(MAX_CONFIG_BYTES + 1)
     except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+        raise InputError(f"{where}: cannot read ({exc.strerror or exc})") from None
+    if len(data) > MAX_CONFIG_BYTES:
+        raise InputError(f"{where}: larger than {MAX_CONFIG_BYTES // 2 ** 20} MB, not a config "
+                         f"file")
+    text = _decode(where, data)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{where}: not valid TOML ({exc})") from None
+    except RecursionError:
+        _nested_error(where)
+    except ValueError as exc:
+        _toml_value_error(where, text, exc)
 
 
 def _load_presets(folder: Path) -> dict[str, dict]:
@@ -442,21 +709,45 @@ def load_config(path_or_dict, overrides=()) -> SweepConfig:
 
     path_or_dict: a TOML file path, a preset name (a key of PRESETS), a raw dict, or a
     SweepConfig (re-validated from its dict).  overrides: "dotted.key=VALUE" strings or
-    (key, value) pairs, applied in order.  Raises ConfigError (one line naming the key)."""
+    (key, value) pairs, applied in order.  Raises ConfigError (one line naming the key).
+
+    What is swept: a file (or preset) must give a non-empty ``[space]`` table (an empty file,
+    comments only or ``/dev/null`` is an error naming the file, and so is a file without
+    ``[space]`` unless an override sets ``space.*``); an empty ``space`` table is an error
+    from any source.  A dict without ``space`` loads (a scene for the inverse search's
+    ``resolve_config``, a base for overrides) but cannot be sampled (fallsweep.space:
+    "nothing is swept").  A space of fixed values only is allowed: one fall (grid) or
+    n_samples copies of it."""
+    overrides = _override_list(overrides)
+    source = None
     if isinstance(path_or_dict, SweepConfig):
         raw = path_or_dict.to_dict()
+        if not raw["space"]:
+            del raw["space"]        # a config loaded without a space table stays without
     elif isinstance(path_or_dict, Mapping):
         raw = path_or_dict
-    else:
-        p = Path(path_or_dict)
-        if not p.exists() and str(path_or_dict) in PRESETS:
-            raw = PRESETS[str(path_or_dict)]
+    elif isinstance(path_or_dict, (str, os.PathLike)):
+        text = os.fsdecode(path_or_dict)
+        if not text.strip():
+            _fail("config", "the config path is empty; give a TOML file or a preset name "
+                            f"(presets: {', '.join(PRESETS) or 'none'})")
+        p = Path(text)
+        if not p.exists() and text in PRESETS:
+            raw, source = PRESETS[text], f"preset {text}"
         elif not p.exists():
-            _fail(str(path_or_dict), f"no such file, and no preset of that name "
-                                     f"(presets: {', '.join(PRESETS) or 'none'})")
+            _fail(text, f"no such file, and no preset of that name "
+                        f"(presets: {', '.join(PRESETS) or 'none'})")
         else:
-            raw = _read_toml(p)
-    return _validate(apply_overrides(raw, list(overrides)))
+            raw, source = _read_toml(p), _key_text(text, 300)
+            if not raw:
+                raise InputError(f"{source}: the file is empty (no keys, only blanks or "
+                                 f"comments), so nothing is swept; a config names the "
+                                 f"parameters it sweeps in a [space] table, e.g. "
+                                 f"push_force_N = {{range = [100, 500]}}")
+    else:
+        _fail("config", f"expected a TOML file, a preset name, a table or a SweepConfig, got "
+                        f"{_show(path_or_dict)}")
+    return _validate(apply_overrides(raw, overrides), source)
 
 
 # --------------------------------------------------------------------------------------------

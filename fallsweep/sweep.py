@@ -24,7 +24,7 @@ import pandas as pd
 from fallsweep import results as results_io
 from fallsweep import scaleout
 from fallsweep import space as space_mod
-from fallsweep.config import SweepConfig, load_config
+from fallsweep.config import SweepConfig, check_output_dir, load_config
 from fallsweep.engine import Engine
 
 
@@ -50,8 +50,8 @@ def run_sweep(config, overrides=(), *, output_dir=None, progress: bool = True,
     (the table's record lists the groups under ``chunk_versions``)."""
     cfg = config if isinstance(config, SweepConfig) else load_config(config, overrides)
     devs = scaleout.resolve_devices(devices) if ray_address is None else None
-    out_root = Path(output_dir if output_dir is not None else cfg.output_dir)
-    samples = space_mod.sample(cfg.space, cfg.plan, cfg.n_samples, cfg.seed, cfg.simulation.rom_set)
+    out_root = check_output_dir(output_dir if output_dir is not None else cfg.output_dir, name=cfg.name)
+    samples = space_mod.SamplePlan(cfg.space, cfg.plan, cfg.n_samples, cfg.seed, cfg.simulation.rom_set)
     n_steps = int(round(cfg.simulation.duration_s / cfg.simulation.dt_s))
     engine = Engine.of(cfg) if ray_address is None else None   # Ray: built in the workers
     cluster = scaleout.RayExecutor(ray_address, cfg, n_steps) if ray_address is not None else None

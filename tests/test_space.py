@@ -237,3 +237,114 @@ def test_input_error_is_the_config_error():
     assert ConfigError is InputError and issubclass(InputError, ValueError)
     with pytest.raises(InputError, match=r"^space\.vx_mps\.range: "):
         sample({"vx_mps": {"range": [0, 100]}}, "random", 4, 0)
+
+
+# --------------------------------------------------------------------------------------------
+# Chunk by chunk (issue 18, class 6): SamplePlan rows == the whole table, bit for bit
+# --------------------------------------------------------------------------------------------
+
+def _reference_sample(space_specs, plan="random", n_samples=None, seed=0, rom_set="seed"):
+    """The whole-table sampler as it was before SamplePlan (commit ce8bf97), kept as the
+    oracle: every point of every plan built at once."""
+    import itertools
+
+    from scipy.stats import qmc
+
+    from fallsweep.space.plans import _levels, _map
+
+    specs = space.validate_space({k: dict(v) if isinstance(v, dict) else v
+                                  for k, v in space_specs.items()}, plan=plan, rom_set=rom_set)
+    names = list(specs)
+    if plan == "grid":
+        rows = list(itertools.product(*[_levels(specs[k]) for k in names]))
+        n = len(rows)
+        cols = {k: [r[i] for r in rows] for i, k in enumerate(names)}
+    else:
+        n = int(n_samples)
+        dims = sorted(k for k in names if space.spec_kind(specs[k]) != "fixed")
+        d = len(dims)
+        if d == 0:
+            u = np.empty((n, 0))
+        elif plan == "random":
+            u = np.random.default_rng(seed).random((n, d))
+        elif plan == "sobol":
+            eng = qmc.Sobol(d, scramble=True, rng=np.random.default_rng(seed))
+            u = eng.random_base2(max(0, math.ceil(math.log2(n))))[:n]
+        else:
+            u = qmc.LatinHypercube(d, scramble=True, rng=np.random.default_rng(seed)).random(n)
+        cols = {k: [specs[k]["value"]] * n if space.spec_kind(specs[k]) == "fixed"
+                else _map(k, specs[k], u[:, dims.index(k)], rom_set) for k in names}
+    out = {"sample_id": np.arange(n, dtype=np.int64)}
+    for k in names:
+        out[k] = np.asarray(cols[k], dtype=object if parameter(k, rom_set).categorical else float)
+    return apply_mode_semantics(pd.DataFrame(out), copy=False)
+
+
+CHUNK_SPACE = {**MODE_SPACE,
+               "pitch_deg": {"dist": "truncnormal", "mean": 2.0, "sd": 3.0, "range": [-3.0, 8.0]},
+               "friction": {"dist": "normal", "mean": 0.6, "sd": 0.1},
+               "vx_mps": {"grid": [0.0, 1.0, 5]}}
+CHUNK_GRID = {"push_force_N": {"grid": [100.0, 300.0, 7]},
+              "push_segment": {"values": ["head", "upper_torso"]},
+              "mode": {"values": ["walk_off", "push"]}, "friction": {"values": [0.3, 0.5, 0.7]},
+              "pitch_deg": 3.0}
+PLANS_TRIED = [("random", 100, 0), ("random", 37, 5), ("sobol", 100, 0), ("sobol", 64, 2),
+               ("sobol", 1, 1), ("lhs", 100, 0), ("lhs", 37, 9), ("grid", None, 0)]
+
+
+@pytest.mark.parametrize("plan,n,seed", PLANS_TRIED, ids=[f"{p}-{n}-{s}" for p, n, s in PLANS_TRIED])
+def test_sample_plan_chunks_are_the_whole_table_bit_for_bit(plan, n, seed):
+    specs = CHUNK_GRID if plan == "grid" else CHUNK_SPACE
+    ref = _reference_sample(specs, plan, n, seed)
+    pd.testing.assert_frame_equal(sample(specs, plan, n, seed), ref, check_exact=True)
+    for size in (1, 7, 16, 1000):
+        sp = space.SamplePlan(specs, plan, n, seed)
+        k = -(-len(sp) // size)
+        order = np.random.default_rng(size).permutation(k)          # any order of chunks
+        parts = {int(i): sp.chunk(int(i), size) for i in order}
+        got = pd.concat([parts[i] for i in range(k)])
+        pd.testing.assert_frame_equal(got, ref, check_exact=True)
+    # the way the engine cuts a chunk (engine.chunk_rows: iloc, then a fresh index)
+    sp = space.SamplePlan(specs, plan, n, seed)
+    for a, b in ((3, 11), (0, 5), (len(ref) - 2, len(ref) + 9), (len(ref), len(ref))):
+        pd.testing.assert_frame_equal(sp.iloc[a:b].reset_index(drop=True),
+                                      ref.iloc[a:b].reset_index(drop=True), check_exact=True)
+    assert len(sp) == len(ref)
+
+
+def test_a_chunk_of_a_huge_plan_is_made_alone():
+    """n_samples = 10^8 (the limit): the last chunk comes without the 10^8 samples (which
+    took > 4 GB up front), for every plan that can (random, sobol, grid)."""
+    import time
+    import tracemalloc
+
+    specs = {k: v for k, v in CHUNK_SPACE.items() if k != "vx_mps"}
+    grid = {"push_force_N": {"grid": [0.0, 1000.0, 10000]},
+            "push_azimuth_deg": {"grid": [-30.0, 30.0, 10000]}}
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    for plan, sp in (("random", space.SamplePlan(specs, "random", space.MAX_FALLS, 3)),
+                     ("sobol", space.SamplePlan(specs, "sobol", space.MAX_FALLS, 3)),
+                     ("grid", space.SamplePlan(grid, "grid"))):
+        assert len(sp) == space.MAX_FALLS
+        last = sp.chunk(len(sp) // 4096, 4096)                     # the last, shorter one
+        assert last["sample_id"].tolist() == list(range(len(sp) // 4096 * 4096, len(sp))), plan
+        assert len(sp.rows(len(sp) - 4096, len(sp))) == 4096
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 200e6, f"{peak / 1e6:.0f} MB"
+    assert time.perf_counter() - t0 < 20
+    # the sobol chunk equals the same point of a short plan (the sequence does not depend on n)
+    short = space.SamplePlan(specs, "sobol", 5000, 3).rows(4000, 5000)
+    pd.testing.assert_frame_equal(space.SamplePlan(specs, "sobol", space.MAX_FALLS, 3)
+                                  .rows(4000, 5000), short, check_exact=True)
+
+
+def test_nothing_to_sample_is_refused():
+    for plan in ("random", "grid"):
+        with pytest.raises(InputError, match=r"^space: nothing is swept"):
+            sample({}, plan, 10)
+    with pytest.raises(InputError, match=r"^space: plan = \"grid\" gives 1e9 falls "
+                                         r"\(1000 x 1000 x 1000\), more than the allowed 1e8"):
+        sample({k: {"grid": [0, 10, 1000]} for k in ("pitch_deg", "roll_deg", "yaw_deg")},
+               "grid")

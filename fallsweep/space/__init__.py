@@ -9,7 +9,8 @@ mode switches off, and how the falls are drawn.
 * fallsweep.space.modes: the fall-mode rules (:data:`MODE_INACTIVE`,
   :func:`apply_mode_semantics`, :func:`active_mask`);
 * fallsweep.space.plans: the sampling plans (:func:`sample`: grid, random, sobol, lhs), the
-  mode rules applied.
+  mode rules applied; :class:`SamplePlan`, the same rows chunk by chunk (a sweep's chunks are
+  made when they run, not all up front).
 
 Bad input raises fallsweep.errors.InputError (one line starting with the dotted key).  The
 config file's schema, presets and overrides are fallsweep.config, above this package.  Pure
@@ -18,17 +19,18 @@ Python + NumPy/pandas (SciPy for the plans); never imports JAX or MuJoCo.
 
 from fallsweep.space.modes import (LAUNCH_VELOCITIES, MODE_INACTIVE, PUSH_PARAMETERS,
                                    active_mask, apply_mode_semantics, inactive_in)
-from fallsweep.space.plans import PLANS, grid_size, sample
+from fallsweep.space.plans import PLANS, SamplePlan, grid_size, sample
 from fallsweep.space.registry import (DEFAULTS, PARAMETER_FAMILIES, PARAMETERS, Param,
                                       parameter, parameter_names)
-from fallsweep.space.specs import (DISTS, NORMAL_SD_MARGIN, SPEC_KEYS, check_spec, check_value,
-                                   flatten_space, spec_kind, spec_support, validate_space)
+from fallsweep.space.specs import (DISTS, MAX_FALLS, NORMAL_SD_MARGIN, SPEC_KEYS, check_spec,
+                                   check_value, flatten_space, spec_kind, spec_support,
+                                   validate_space)
 
 __all__ = [
     "Param", "PARAMETERS", "PARAMETER_FAMILIES", "DEFAULTS", "parameter", "parameter_names",
-    "SPEC_KEYS", "DISTS", "NORMAL_SD_MARGIN", "validate_space", "spec_kind", "spec_support",
-    "check_value", "check_spec", "flatten_space",
+    "SPEC_KEYS", "DISTS", "NORMAL_SD_MARGIN", "MAX_FALLS", "validate_space", "spec_kind",
+    "spec_support", "check_value", "check_spec", "flatten_space",
     "MODE_INACTIVE", "PUSH_PARAMETERS", "LAUNCH_VELOCITIES", "apply_mode_semantics",
     "active_mask", "inactive_in",
-    "sample", "PLANS", "grid_size",
+    "sample", "SamplePlan", "PLANS", "grid_size",
 ]

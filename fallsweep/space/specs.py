@@ -25,17 +25,21 @@ from collections.abc import Mapping
 from typing import Any
 
 from fallsweep.body.joints import DOF_NAMES
-from fallsweep.errors import allowed, check_number, fail, is_number, num, suggest
+from fallsweep.errors import allowed, check_number, fail, is_number, num, plain, show, suggest
 from fallsweep.space.registry import PARAMETER_FAMILIES, Param, parameter, parameter_names
 
-__all__ = ["SPEC_KEYS", "DISTS", "NORMAL_SD_MARGIN", "spec_kind", "spec_support",
-           "validate_space", "check_value", "check_spec", "flatten_space"]
+__all__ = ["SPEC_KEYS", "DISTS", "NORMAL_SD_MARGIN", "MAX_FALLS", "LABEL_MAX", "spec_kind",
+           "spec_support", "validate_space", "check_value", "check_spec", "flatten_space"]
 
 SPEC_KEYS = ("value", "values", "range", "dist", "mean", "sd", "grid")
 DISTS = ("uniform", "normal", "truncnormal")
 #: normal specs must keep mean +- this many sd inside the parameter's bounds (samples are
 #: truncated at the bounds; at 4 sd that cuts < 1e-4 of the mass).
 NORMAL_SD_MARGIN = 4.0
+#: most falls one sweep may have: n_samples of a random/sobol/lhs plan, or the rows of a grid
+MAX_FALLS = 100_000_000
+#: longest free label of a categorical parameter (``mode``)
+LABEL_MAX = 64
 
 
 def spec_kind(spec: Mapping) -> str:
@@ -52,7 +56,7 @@ def spec_kind(spec: Mapping) -> str:
 def flatten_space(raw) -> dict:
     """``space.joint.<dof>_deg`` written as a nested TOML table -> flat ``joint.<dof>_deg``."""
     if not isinstance(raw, Mapping):
-        fail("space", f"expected a table of parameter specs, got {raw!r}")
+        fail("space", f"expected a table of parameter specs, got {show(raw)}")
     out = {}
     for k, v in raw.items():
         if k in PARAMETER_FAMILIES and isinstance(v, Mapping) and not (set(v) & set(SPEC_KEYS)):
@@ -65,9 +69,11 @@ def flatten_space(raw) -> dict:
 
 def _check_categorical(key: str, p: Param, v) -> str:
     if not isinstance(v, str):
-        fail(key, f"{p.name} is categorical; expected a string, got {v!r}")
+        fail(key, f"{p.name} is categorical; expected a string, got {show(v)}")
+    if not p.choices and not (0 < len(v) <= LABEL_MAX and v.isprintable() and v.strip()):
+        fail(key, f"{show(v)} is not a label: 1-{LABEL_MAX} printable characters")
     if p.choices and v not in p.choices:
-        fail(key, f"{v!r} is not allowed; allowed: {', '.join(p.choices)}"
+        fail(key, f"{show(v)} is not allowed; allowed: {', '.join(p.choices)}"
                   f"{suggest(v, p.choices)}")
     return v
 
@@ -102,7 +108,7 @@ def check_spec(key: str, p: Param, spec) -> dict:
     if "values" in spec:
         vals = spec["values"]
         if not isinstance(vals, (list, tuple)) or not vals:
-            fail(f"{key}.values", f"expected a non-empty list, got {vals!r}")
+            fail(f"{key}.values", f"expected a non-empty list, got {show(vals)}")
         out = [check_value(f"{key}.values[{i}]", p, v) for i, v in enumerate(vals)]
         if len(set(out)) != len(out):
             fail(f"{key}.values", "contains duplicates")
@@ -110,12 +116,12 @@ def check_spec(key: str, p: Param, spec) -> dict:
     if "grid" in spec:
         g = spec["grid"]
         if not isinstance(g, (list, tuple)) or len(g) != 3:
-            fail(f"{key}.grid", f"expected [lo, hi, n], got {g!r}")
+            fail(f"{key}.grid", f"expected [lo, hi, n], got {show(g)}")
         lo = check_value(f"{key}.grid", p, g[0], "lower bound")
         hi = check_value(f"{key}.grid", p, g[1], "upper bound")
         n = g[2]
         if isinstance(n, bool) or not isinstance(n, int) or not 2 <= n <= 1_000_000:
-            fail(f"{key}.grid", f"n = {n!r} must be an integer from 2 to 1000000")
+            fail(f"{key}.grid", f"n = {show(n)} must be an integer from 2 to 1000000")
         if not lo < hi:
             fail(f"{key}.grid", f"lower bound {num(lo)} is not below upper bound {num(hi)}")
         return {"grid": [lo, hi, n]}
@@ -124,7 +130,7 @@ def check_spec(key: str, p: Param, spec) -> dict:
         fail(key, "expected a number, {values = [...]}, {grid = [lo, hi, n]}, "
                   "{range = [lo, hi]} or {dist = ..., ...}")
     if dist not in DISTS:
-        fail(f"{key}.dist", f"{dist!r} is not allowed; allowed: {', '.join(DISTS)}"
+        fail(f"{key}.dist", f"{show(dist)} is not allowed; allowed: {', '.join(DISTS)}"
                             f"{suggest(str(dist), DISTS)}")
     need = {"uniform": {"range"}, "normal": {"mean", "sd"},
             "truncnormal": {"mean", "sd", "range"}}[dist]
@@ -139,7 +145,7 @@ def check_spec(key: str, p: Param, spec) -> dict:
     if "range" in need:
         r = spec["range"]
         if not isinstance(r, (list, tuple)) or len(r) != 2:
-            fail(f"{key}.range", f"expected [lo, hi], got {r!r}")
+            fail(f"{key}.range", f"expected [lo, hi], got {show(r)}")
         lo = check_value(f"{key}.range", p, r[0], "lower bound")
         hi = check_value(f"{key}.range", p, r[1], "upper bound")
         if not lo < hi:
@@ -148,10 +154,10 @@ def check_spec(key: str, p: Param, spec) -> dict:
     if "mean" in need:
         m = spec["mean"]
         if not is_number(m) or not math.isfinite(m):
-            fail(f"{key}.mean", f"expected a finite number, got {m!r}")
+            fail(f"{key}.mean", f"expected a finite number, got {show(m)}")
         sd = spec["sd"]
         if not is_number(sd) or not math.isfinite(sd) or sd <= 0:
-            fail(f"{key}.sd", f"expected a positive number, got {sd!r}")
+            fail(f"{key}.sd", f"expected a positive number, got {show(sd)}")
         m, sd = float(m), float(sd)
         if dist == "normal":
             check_value(f"{key}.mean", p, m)
@@ -186,12 +192,16 @@ def validate_space(raw, plan: str = "random", rom_set: str = "seed",
     Canonical specs: {"value": v}, {"values": [...]}, {"grid": [lo, hi, n]},
     {"dist": "uniform", "range": [lo, hi]}, {"dist": "normal", "mean": m, "sd": s},
     {"dist": "truncnormal", "mean": m, "sd": s, "range": [lo, hi]}.  With ``duration_s``,
-    push onsets and set-up motions must end before the simulation does.
+    push onsets and set-up motions must end before the simulation does.  NumPy numbers and
+    arrays are taken as Python numbers and lists (fallsweep.errors.plain).  A grid plan may
+    have at most MAX_FALLS rows.
     """
     out = {}
+    if isinstance(raw, Mapping):
+        raw = plain(raw, "space")
     for name, spec in flatten_space(raw).items():
         if not isinstance(name, str):
-            fail("space", f"parameter names must be strings, got {name!r}")
+            fail("space", f"parameter names must be strings, got {show(name)}")
         key = f"space.{name}"
         p = parameter(name, rom_set)
         if p is None:
@@ -212,4 +222,13 @@ def validate_space(raw, plan: str = "random", rom_set: str = "seed",
                 fail(key, f"{num(hi)} s is not before the end of the simulation "
                           f"(simulation.duration_s = {num(duration_s)} s)")
         out[name] = c
+    if plan == "grid":
+        sizes = [1 if spec_kind(c) == "fixed" else len(c["values"]) if "values" in c
+                 else c["grid"][2] for c in out.values()]
+        total = math.prod(sizes)
+        if total > MAX_FALLS:
+            factors = " x ".join(str(n) for n in sizes if n > 1)
+            fail("space", f'plan = "grid" gives {num(float(total))} falls ({factors}), more '
+                          f"than the allowed {num(float(MAX_FALLS))}; use fewer levels, or a "
+                          f"random, sobol or lhs plan with n_samples")
     return out

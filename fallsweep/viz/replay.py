@@ -203,6 +203,17 @@ def pick_row(table, spec: str) -> int:
         raise ReplayError(f"pick: no column {col!r} in {path}")
     if how not in ("", "max", "min"):
         raise ReplayError(f"pick: expected COLUMN, COLUMN:max or COLUMN:min, got {spec!r}")
+    if not pd.api.types.is_numeric_dtype(df[col]) or pd.api.types.is_bool_dtype(df[col]):
+        values = df[col].dropna()
+        if pd.api.types.is_bool_dtype(df[col]):
+            kind = "true/false"
+        else:
+            kind = f"text, e.g. {str(values.iloc[0])[:40]!r}" if len(values) else "empty"
+        numeric = [c for c in ("injury.head.peak_force_N", "landing.pelvis.distance_m")
+                   if c in df.columns]
+        hint = f", e.g. {numeric[0]}" if numeric else ""
+        raise ReplayError(f"pick: column {col!r} is not numeric ({kind}); --pick takes a "
+                          f"numeric column{hint}")
     ok = df[~df["status"].isin(("unstable", "penetration"))][col].astype(float)
     ok = ok[np.isfinite(ok)]
     if ok.empty:
