@@ -60,6 +60,18 @@ BAD_CASES = [
     (GOOD + '[inverse]\nelite_fraction = 1.0\n', "inverse.elite_fraction", "(0, 1)"),
     (GOOD + '[inverse]\nunknown_facing = 1\n', "inverse.unknown_facing", "true or false"),
     (GOOD + '[inverse]\naccept_threshold = -1\n', "inverse.accept_threshold", ">= 0"),
+    # issue 18
+    (GOOD + '[inverse]\nbudget = 1000000000\n', "inverse.budget", "exceeds the allowed maximum"),
+    (GOOD + '[inverse]\naccept_threshold = nan\n', "inverse.accept_threshold", ">= 0"),
+    (GOOD.replace("vx_mps = {", 'mode = "walkoff"\nvx_mps = {'), "sweep.space.mode",
+     "looks like 'walk_off'"),
+    (GOOD.replace("vx_mps = {", 'mode = { values = ["slip", "Jump"] }\nvx_mps = {'),
+     "sweep.space.mode.values[1]", "looks like 'jump'"),
+    ('name = ".."\n' + GOOD, "name", "not only dots"),
+    (GOOD.replace("[sweep]\n", '[sweep]\nname = "other"\n'), "sweep.name", "differs"),
+    (GOOD + '[observation.positions]\nhead = { x_m = 1e308, sd_m = 0.1 }\n',
+     "observation.positions.head.x_m", "exceeds the allowed"),
+    ('sweep = 5\n[observation]\nlabel = "prone"\n', "sweep", "expected a table"),
 ]
 
 
@@ -80,6 +92,14 @@ def test_unreadable_case_files(tmp_path):
     p.write_text("[sweep\n")
     with pytest.raises(InputError, match="not valid TOML"):
         load_case(p)
+    # encodings: one line naming the file; a byte-order mark is fine
+    p.write_bytes(GOOD.encode("utf-16"))
+    with pytest.raises(InputError, match=r"broken\.toml: not UTF-8 text"):
+        load_case(p)
+    p.write_bytes(GOOD.encode("utf-8-sig"))
+    assert load_case(p).observation.label.value == "prone"
+    with pytest.raises(InputError, match="cannot read"):
+        load_case(str(tmp_path / "a\0b.toml"))
 
 
 def test_check_options_normalises_and_names_the_prefix():

@@ -147,6 +147,14 @@ BAD = [
     ({"posture": "prone"}, "posture:"),
     ({"datum": "wall", "label": "prone"}, "datum:"),
     ({}, "observation:"),
+    # magnitudes no fall or survey gives (issue 18)
+    ({"positions": {"head": {"x_m": 1e308, "sd_m": 0.1}}}, "positions.head.x_m:"),
+    ({"positions": {"head": {"x_m": 1.0, "sd_m": 5e-324}}}, "positions.head.sd_m:"),
+    ({"positions": {"head": {"x_m": 1.0, "sd_m": 100.0}}}, "positions.head.sd_m:"),
+    ({"joints": {"r_knee_flexion": {"angle_deg": 4000.0, "sd_deg": 5.0}}},
+     "joints.r_knee_flexion.angle_deg:"),
+    ({"landing": {"head": {"distance_m": 5000.0, "sd_m": 0.2}}}, "landing.head.distance_m:"),
+    ({"head_impact": {"present": True, "threshold_N": 1e12}}, "head_impact.threshold_N:"),
 ]
 
 
@@ -278,7 +286,7 @@ def test_search_module_keeps_its_names():
                        (proposal, ("MAX_ROUNDS",)), (status, ("FLAGGED_STATUS",))):
         for name in names:
             assert getattr(S, name) is getattr(mod, name), name
-    assert S.FLAGGED_STATUS == ("unstable", "penetration")
+    assert S.FLAGGED_STATUS == ("unstable", "penetration", "airborne")
 
 
 def test_flagged_falls_never_ranked_nor_in_the_posterior(monkeypatch):
@@ -289,21 +297,23 @@ def test_flagged_falls_never_ranked_nor_in_the_posterior(monkeypatch):
         df = fake_results(params)
         vx = df["param.vx_mps"].to_numpy()
         near = np.abs(vx - truth["param.vx_mps"]) < 0.15       # the best matches blow up
-        df.loc[near & (np.arange(len(df)) % 2 == 0), "status"] = "unstable"
-        df.loc[near & (np.arange(len(df)) % 2 == 1), "status"] = "penetration"
+        df.loc[near & (np.arange(len(df)) % 3 == 0), "status"] = "unstable"
+        df.loc[near & (np.arange(len(df)) % 3 == 1), "status"] = "penetration"
+        df.loc[near & (np.arange(len(df)) % 3 == 2), "status"] = "airborne"    # still falling
         return df
 
     monkeypatch.setattr(S, "evaluate", flaky)
     res = S.inverse_search(obs, SCENE, budget=BUDGET, seed=3, batch_size=BATCH)
-    flagged = res.all["status"].isin(["unstable", "penetration"])
+    flagged = res.all["status"].isin(["unstable", "penetration", "airborne"])
     assert flagged.sum() > 0 and res.all["search.flagged"].equals(flagged)
+    assert (res.all["status"] == "airborne").any()
     # without the flag they would have been the best matches
     assert res.all.loc[flagged, "disc.total"].min() < res.ranked["disc.total"].min()
-    assert not res.ranked["status"].isin(["unstable", "penetration"]).any()
-    assert not res.posterior["status"].isin(["unstable", "penetration"]).any()
+    assert not res.ranked["status"].isin(["unstable", "penetration", "airborne"]).any()
+    assert not res.posterior["status"].isin(["unstable", "penetration", "airborne"]).any()
     assert not res.all.loc[flagged, "search.accepted"].any()
     counts = res.record["inverse"]["flagged"]
-    assert counts["unstable"] + counts["penetration"] == flagged.sum()
+    assert counts["unstable"] + counts["penetration"] + counts["airborne"] == flagged.sum()
 
 
 def test_cem_on_a_synthetic_model_recovers_the_condition(fake_engine):
@@ -351,6 +361,13 @@ def test_bad_search_arguments_fail_in_one_line(fake_engine):
             S.inverse_search(obs, SCENE, **kw)
     with pytest.raises(ValueError, match=r"^space\.vx: unknown parameter"):
         S.inverse_search(obs, {"vx": {"range": [0, 1]}}, budget=8, config=SCENE)
+    # a mode label that looks like a mode rule's but is not would switch nothing off
+    with pytest.raises(ValueError, match=r"^space\.mode\.values\[1\]: 'Push' is not a mode "
+                                         r"with rules but looks like 'push'[^\n]*$"):
+        S.inverse_search(obs, {**PRIOR, "mode": {"values": ["walk_off", "Push"]}}, budget=8,
+                         config=SCENE)
+    with pytest.raises(ValueError, match=r"^budget: 1000000000 exceeds the allowed maximum"):
+        S.inverse_search(obs, SCENE, budget=10 ** 9)
 
 
 def test_save_and_cli(tmp_path, fake_engine, capsys):

@@ -7,26 +7,40 @@ simulation, and the ``space`` table that is the prior), ``[observation]``
 keyword arguments of fallsweep.inverse.search.inverse_search).
 
 Bad input raises fallsweep.errors.InputError (a ValueError) with one line starting with the
-dotted key, e.g. ``inverse.budget: expected an integer >= 1, got 0``.  Pure Python.
+dotted key, e.g. ``inverse.budget: expected an integer >= 1, got 0``.  The file is read as UTF-8
+(a byte-order mark is allowed); unreadable, undecodable or invalid TOML is one line naming the
+file.
+
+Mode labels (:func:`check_mode_labels`, here and at the start of every inverse search): a
+``mode`` label is a free string, and only the labels of the mode rules (fallsweep.space.modes:
+walk_off, push, jump) switch parameters off.  A label that looks like one of them but is not
+(``walkoff``, ``Push``, ``jumps``, ``pushed``, ``walk_off_edge``, ``puhs``) would silently switch
+nothing off, so it is refused, naming the rule it resembles; a label unlike them (``slip``,
+``backward``) is a mode in which every parameter acts, as documented.  Pure Python.
 """
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
+from os import PathLike
 from pathlib import Path
 
 import numpy as np
 
 from fallsweep.config import SweepConfig, load_config
 from fallsweep.errors import InputError, fail
-from fallsweep.inverse.observation import Observation
+from fallsweep.inverse.observation import Observation, load_document
+from fallsweep.inverse.observation import _k as _key_text, _show
+from fallsweep.space.modes import MODE_INACTIVE
 
 __all__ = ["Case", "load_case", "check_options", "CASE_KEYS", "CASE_OPTIONS", "METHODS",
-           "check_int", "check_fraction", "resolve_config", "resolve_observation"]
+           "MAX_BUDGET", "MAX_BATCH",
+           "check_int", "check_fraction", "check_mode_labels", "resolve_config",
+           "resolve_observation"]
 
 #: search methods (fallsweep.inverse.proposal describes them)
 METHODS = ("cem", "sobol", "random", "grid")
@@ -36,7 +50,16 @@ CASE_KEYS = ("name", "sweep", "observation", "inverse")
 CASE_OPTIONS = {"budget": 256, "method": "cem", "seed": 0, "top_k": 10, "unknown_facing": False,
                 "batch_size": None, "rounds": None, "elite_fraction": 0.2,
                 "accept_fraction": 0.2, "accept_threshold": None}
+#: most falls one search may simulate (the sweep config's limit on n_samples)
+MAX_BUDGET = 100_000_000
+#: most falls per batched call (the sweep config's limit on chunk_size)
+MAX_BATCH = 10_000_000
 _NAME_RE = r"[A-Za-z0-9_.-]+"
+
+
+def _short(v, plain: bool = False) -> str:
+    """A value (or, ``plain``, a key) for a one-line message: short, no line breaks."""
+    return _key_text(v) if plain else _show(v)
 
 
 @dataclass(frozen=True)
@@ -54,51 +77,111 @@ def load_case(path) -> Case:
     """Read a case TOML file: ``name`` (default: the file stem), ``[sweep]`` (a sweep config:
     subject, environment, simulation, space = the prior), ``[observation]`` and optional
     ``[inverse]`` (CASE_OPTIONS).  InputError with one line naming the key on bad input."""
-    p = Path(path)
     try:
-        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+        p = Path(path)
+        data = p.read_bytes()
     except OSError as exc:
-        raise InputError(f"{p}: cannot read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{p}: not valid TOML ({exc})") from None
+        raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except (TypeError, ValueError) as exc:       # not a path, a NUL byte in it
+        raise InputError(f"{_short(path)}: cannot read ({exc})") from None
+    raw = load_document(p, data, kind="TOML")
+    if not isinstance(raw, Mapping):
+        fail(str(p), "expected a table of case keys")
     for k in raw:
         if k not in CASE_KEYS:
-            fail(k, f"unknown key of a case file; allowed: {', '.join(CASE_KEYS)}")
+            fail(_short(k, plain=True), f"unknown key of a case file; allowed: "
+                                        f"{', '.join(CASE_KEYS)}")
     name = raw.get("name", p.stem)
-    if not isinstance(name, str) or not re.fullmatch(_NAME_RE, name):
-        fail("name", f"{name!r} may contain only letters, digits and _ . -")
+    if not isinstance(name, str) or not re.fullmatch(_NAME_RE, name) or set(name) == {"."}:
+        fail("name", f"{_short(name)} may contain only letters, digits and _ . - (and not "
+                     f"only dots)")
     for k in ("sweep", "observation"):
         if not isinstance(raw.get(k), Mapping):
-            fail(k, f"missing table [{k}]")
+            fail(k, f"missing table [{k}]" if k not in raw else
+                 f"expected a table [{k}], got {_short(raw[k])}")
+    if "name" in raw["sweep"] and raw["sweep"]["name"] != name:
+        fail("sweep.name", f"{_short(raw['sweep']['name'])} differs from the case's name "
+                           f"{name!r}; the case's top-level name names the run: remove it")
     try:
         cfg = load_config({"name": name, **raw["sweep"]})
     except InputError as exc:
         raise InputError(f"sweep.{exc}") from None
+    check_mode_labels(cfg.space, "sweep.space.mode")
     obs = Observation.from_dict(raw["observation"], prefix="observation.")
     opts = dict(CASE_OPTIONS)
     given = raw.get("inverse", {})
     if not isinstance(given, Mapping):
-        fail("inverse", "expected a table")
+        fail("inverse", f"expected a table, got {_short(given)}")
     for k, v in given.items():
         if k not in CASE_OPTIONS:
-            fail(f"inverse.{k}", f"unknown option; allowed: {', '.join(CASE_OPTIONS)}")
+            fail(f"inverse.{_short(k, plain=True)}",
+                 f"unknown option; allowed: {', '.join(CASE_OPTIONS)}")
         opts[k] = v
     return Case(name, cfg, obs, check_options(opts, "inverse."))
 
 
-def check_int(key, v, lo=1) -> int:
-    """An integer >= ``lo`` (not a bool)."""
+def _mode_rule_like(label: str) -> str | None:
+    """The mode-rule label (MODE_INACTIVE) that ``label`` resembles without being it: the same
+    up to case, spaces, hyphens or underscores, the same letters in another order, containing
+    it (``pushed``, ``walk_off_edge``) or a prefix of it (``walk``), or a close spelling
+    (difflib ratio >= 0.8: one letter off in a longer name); None when it is a rule's label or
+    unlike all of them."""
+    rules = tuple(MODE_INACTIVE)
+    if label in rules:
+        return None
+    norm = re.sub(r"[\s_-]+", "_", label.strip().lower()).strip("_")
+    squash = norm.replace("_", "")
+    for r in rules:
+        rs = r.replace("_", "")
+        if norm == r or squash == rs or sorted(squash) == sorted(rs) or r in norm \
+                or rs in squash or (len(squash) >= 3 and rs.startswith(squash)):
+            return r
+    close = difflib.get_close_matches(norm, rules, n=1, cutoff=0.8)
+    return close[0] if close else None
+
+
+def check_mode_labels(space: Mapping, key: str = "space.mode") -> None:
+    """Refuse a ``mode`` label of the (canonical) space ``space`` that looks like a mode rule's
+    label but is not one (it would switch nothing off, silently), and an empty one
+    (InputError naming ``key``, or ``key.values[i]``).  Labels unlike every rule's are modes in
+    which every parameter acts (fallsweep.space.modes)."""
+    spec = space.get("mode") if isinstance(space, Mapping) else None
+    if not isinstance(spec, Mapping):
+        return
+    if "value" in spec:
+        labels = [(key, spec["value"])]
+    else:
+        labels = [(f"{key}.values[{i}]", v) for i, v in enumerate(spec.get("values") or ())]
+    for k, label in labels:
+        if not isinstance(label, str):
+            continue                               # the space grammar refuses these
+        if not label.strip():
+            fail(k, "an empty mode label; give walk_off, push, jump (the modes with rules, "
+                    "fallsweep.space.modes) or a descriptive label such as slip")
+        rule = _mode_rule_like(label)
+        if rule is not None:
+            off = MODE_INACTIVE[rule]
+            what = ", ".join(off[:3]) + (f" and {len(off) - 3} more" if len(off) > 3 else "")
+            fail(k, f"{_short(label)} is not a mode with rules but looks like {rule!r} (which "
+                    f"switches off {what}); write {rule!r}, or a label unlike "
+                    f"{', '.join(MODE_INACTIVE)} for a mode in which every parameter acts")
+
+
+def check_int(key, v, lo=1, hi=None) -> int:
+    """An integer >= ``lo`` (and <= ``hi``; not a bool)."""
     if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-        fail(key, f"expected an integer >= {lo}, got {v!r}")
+        fail(key, f"expected an integer >= {lo}, got {_short(v)}")
+    if hi is not None and v > hi:
+        fail(key, f"{_short(v)} exceeds the allowed maximum {hi}")
     return int(v)
 
 
 def check_fraction(key, v, closed_top=True) -> float:
     """A number in (0, 1] (or (0, 1) without ``closed_top``)."""
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v and \
+    ok = isinstance(v, (int, float, np.floating)) and not isinstance(v, bool) and 0 < v and \
         (v <= 1 if closed_top else v < 1)
     if not ok:
-        fail(key, f"expected a number in (0, 1{']' if closed_top else ')'}, got {v!r}")
+        fail(key, f"expected a number in (0, 1{']' if closed_top else ')'}, got {_short(v)}")
     return float(v)
 
 
@@ -107,14 +190,16 @@ def check_options(opts: Mapping, prefix: str = "") -> dict:
     out = dict(opts)
     for k in ("budget", "top_k", "batch_size", "rounds"):
         if out.get(k) is not None:
-            out[k] = check_int(prefix + k, out[k])
+            out[k] = check_int(prefix + k, out[k], 1,
+                               {"budget": MAX_BUDGET, "batch_size": MAX_BATCH}.get(k))
     if out.get("seed") is not None:
         out["seed"] = check_int(prefix + "seed", out["seed"], lo=0)
-    if out.get("method") is not None and out["method"] not in METHODS:
-        fail(f"{prefix}method", f"{out['method']!r} is not allowed; allowed: "
-                                f"{', '.join(METHODS)}")
+    m = out.get("method")
+    if m is not None and (not isinstance(m, str) or m not in METHODS):
+        fail(f"{prefix}method", f"{_short(m)} is not allowed; allowed: {', '.join(METHODS)}")
     if "unknown_facing" in out and not isinstance(out["unknown_facing"], bool):
-        fail(f"{prefix}unknown_facing", f"expected true or false, got {out['unknown_facing']!r}")
+        fail(f"{prefix}unknown_facing",
+             f"expected true or false, got {_short(out['unknown_facing'])}")
     if out.get("elite_fraction") is not None:
         out["elite_fraction"] = check_fraction(prefix + "elite_fraction", out["elite_fraction"],
                                                closed_top=False)
@@ -122,9 +207,14 @@ def check_options(opts: Mapping, prefix: str = "") -> dict:
         out["accept_fraction"] = check_fraction(prefix + "accept_fraction",
                                                 out["accept_fraction"])
     t = out.get("accept_threshold")
-    if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float))
-                          or not math.isfinite(t) or t < 0):
-        fail(f"{prefix}accept_threshold", f"expected a number >= 0, got {t!r}")
+    if t is not None:
+        try:
+            ok = not isinstance(t, bool) and isinstance(t, (int, float, np.floating)) \
+                and math.isfinite(t) and t >= 0
+        except OverflowError:                      # an integer beyond float
+            ok = False
+        if not ok:
+            fail(f"{prefix}accept_threshold", f"expected a number >= 0, got {_short(t)}")
     return out
 
 
@@ -151,4 +241,6 @@ def resolve_observation(obs) -> Observation:
         return obs
     if isinstance(obs, Mapping):
         return Observation.from_dict(obs)
+    if not isinstance(obs, (str, PathLike)):
+        fail("observation", f"expected an Observation, a table or a file, got {_short(obs)}")
     return Observation.from_file(obs)

@@ -51,8 +51,24 @@ File format (TOML, or the same keys in JSON); in a case file the same table is
 
 Malformed or impossible input raises fallsweep.errors.InputError (a ValueError) with one line
 starting with the field, e.g.
-``positions.head.sd_m: expected a positive number, got -0.1``.  A position below the floor
-by more than FLOOR_TOLERANCE_M (0.3 m), an unknown segment, DoF or label are refused.
+``positions.head.sd_m: expected a positive number, got -0.1``.  An unknown segment, DoF or
+label is refused, and so is every magnitude no fall of the model can produce or no survey can
+measure (the limits are module constants):
+
+* positions: z from -FLOOR_TOLERANCE_M (0.3 m below the floor) to MAX_HEIGHT_M (the highest
+  platform the parameter registry allows plus the tallest stature); |x|, |y| and landing
+  distances up to POSITION_LIMIT_M (1 km);
+* standard deviations: ``sd_m`` from SD_MIN_M (1 mm) to SD_MAX_M (10 m), ``sd_deg`` from
+  SD_MIN_DEG (0.1 deg) to SD_MAX_DEG (180 deg).  Below the lower bound every residual would be
+  thousands of sd (and at 5e-324 m every term overflows to the same cap, so the ranking would
+  be the sample order); above the upper bound the term constrains nothing;
+* joint angles within the DoF's range of motion (the seed set, fallsweep.body.joints) widened
+  by JOINT_ROM_MARGIN_DEG (30 deg) on each side (the hard stops are compliant, a final angle
+  can pass them a little; 4000 deg is a typo);
+* ``head_impact.threshold_N`` up to THRESHOLD_MAX_N (1 MN).
+
+A JSON file that repeats a key in one object is refused, naming the key (TOML refuses it
+itself); files are read as UTF-8 (a byte-order mark is allowed).
 
 Pure Python; never imports JAX or MuJoCo.
 """
@@ -61,19 +77,25 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fallsweep.body.joints import DOF_NAMES
+from fallsweep.body.joints import DOF_NAMES, DOFS
 from fallsweep.body.segments import SEGMENTS
-from fallsweep.errors import InputError, fail, suggest
+from fallsweep.errors import InputError, fail, num, suggest
+from fallsweep.space.registry import PARAMETERS
 
 __all__ = ["Observation", "Landmark", "Measure", "Label", "HeadImpact", "FirstImpact",
            "LANDMARK_ALIASES", "OBSERVABLE_LABELS", "FLOOR_TOLERANCE_M", "DEFAULT_CONFIDENCE",
-           "mirror_segment", "mirror_dof"]
+           "POSITION_LIMIT_M", "MAX_HEIGHT_M", "SD_MIN_M", "SD_MAX_M", "SD_MIN_DEG", "SD_MAX_DEG",
+           "JOINT_ROM_MARGIN_DEG", "THRESHOLD_MAX_N", "joint_angle_bounds", "load_document",
+           "mirror_segment",
+           "mirror_dof"]
 
 #: alias -> segment of fallsweep.body.segments
 LANDMARK_ALIASES: dict[str, str] = {"pelvis": "lower_torso", "l_hand": "l_lower_arm",
@@ -82,6 +104,20 @@ LANDMARK_ALIASES: dict[str, str] = {"pelvis": "lower_torso", "l_hand": "l_lower_
 OBSERVABLE_LABELS: tuple[str, ...] = ("supine", "prone", "left_side", "right_side", "sitting")
 #: a measured z below -FLOOR_TOLERANCE_M (m) is below the floor: refused
 FLOOR_TOLERANCE_M = 0.3
+#: |x|, |y| of a landmark and |landing distance| (m): no fall the registry's parameters allow
+#: (platforms up to 100 m, launch speeds up to 10 m/s) ends a kilometre away
+POSITION_LIMIT_M = 1000.0
+#: highest z of a landmark (m): the highest platform the registry allows plus the tallest
+#: stature (a body standing on it)
+MAX_HEIGHT_M = PARAMETERS["platform_height_m"].hi + PARAMETERS["stature_m"].hi
+#: standard deviation of a position or distance (m): a tape measure's millimetre to 10 m
+SD_MIN_M, SD_MAX_M = 1e-3, 10.0
+#: standard deviation of a joint angle (deg)
+SD_MIN_DEG, SD_MAX_DEG = 0.1, 180.0
+#: an observed joint angle may lie this far outside the DoF's range of motion (deg)
+JOINT_ROM_MARGIN_DEG = 30.0
+#: largest head-impact threshold (N); the model's hardest head impacts are near 1e5 N
+THRESHOLD_MAX_N = 1e6
 #: confidence of a label given as a bare string
 DEFAULT_CONFIDENCE = 0.9
 DATUMS = ("world", "platform_edge")
@@ -89,30 +125,102 @@ _AXES = ("x", "y", "z")
 _MIDLINE_SIGN_FLIP = ("_lateral", "_twist")
 
 
-def _suggest(name: str, choices) -> str:
+_JOINT_ROM = {d.name: tuple(float(x) for x in d.rom_deg) for d in DOFS}
+_PLAIN_KEY = re.compile(r"[A-Za-z0-9_.+-]{1,64}")
+
+
+def joint_angle_bounds(dof: str) -> tuple[float, float]:
+    """(lo, hi) deg an observed final angle of ``dof`` may take: its range of motion (seed set)
+    widened by JOINT_ROM_MARGIN_DEG."""
+    lo, hi = _JOINT_ROM[dof]
+    return lo - JOINT_ROM_MARGIN_DEG, hi + JOINT_ROM_MARGIN_DEG
+
+
+def _show(v, limit: int = 60) -> str:
+    """repr of a value for a message: one line, at most ``limit`` characters."""
+    try:
+        text = repr(v)
+    except Exception:  # noqa: BLE001 - a broken __repr__ must not hide the message
+        text = f"<{type(v).__name__}>"
+    text = text.replace("\n", "\\n").replace("\r", "\\r")
+    return text if len(text) <= limit else text[: limit - 13] + f"... ({len(text)} chars)"
+
+
+def _clip(text: str, limit: int = 120) -> str:
+    """A message (a parser's) as one line of at most ``limit`` characters."""
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _k(name) -> str:
+    """A key as part of a field path: as written when plain, else its (short) repr."""
+    return name if isinstance(name, str) and _PLAIN_KEY.fullmatch(name) else _show(name, 40)
+
+
+def _suggest(name, choices) -> str:
+    if not isinstance(name, str) or len(name) > 64:
+        return ""
     return suggest(name, choices, cutoff=0.6)
 
 
-def _number(key: str, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        fail(key, f"expected a number, got {v!r}")
-    v = float(v)
-    if not math.isfinite(v):
-        fail(key, f"{v!r} is not finite")
+def _real(v) -> bool:
+    """A real number (Python or NumPy), not a bool."""
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and \
+        type(v).__name__ != "bool_"
+
+
+def _float(key: str, v, what: str = "a number") -> float:
+    """A finite float; huge integers (JSON allows them) are out of range, not a traceback."""
+    if not _real(v):
+        fail(key, f"expected {what}, got {_show(v)}")
+    try:
+        f = float(v)
+    except (OverflowError, ValueError, TypeError):
+        fail(key, f"{_show(v)} is out of range")
+    if not math.isfinite(f):
+        fail(key, f"{_show(v)} is not finite")
+    return f
+
+
+def _number(key: str, v, lo: float | None = None, hi: float | None = None,
+            unit: str = "") -> float:
+    v = _float(key, v)
+    u = f" {unit}" if unit else ""
+    if lo is not None and hi is not None:
+        span = f"the allowed {num(lo)} to {num(hi)}{u}"
+    else:
+        span = (f"the allowed maximum {num(hi)}{u}" if lo is None else
+                f"the allowed minimum {num(lo)}{u}")
+    if lo is not None and v < lo:
+        fail(key, f"{num(v)}{u} is below {span}")
+    if hi is not None and v > hi:
+        fail(key, f"{num(v)}{u} exceeds {span}")
     return v
 
 
-def _positive(key: str, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-        fail(key, f"expected a positive number, got {v!r}")
-    return float(v)
+def _positive(key: str, v, lo: float | None = None, hi: float | None = None,
+              unit: str = "") -> float:
+    """A positive number; with ``lo``/``hi`` within [lo, hi] (a standard deviation)."""
+    if not _real(v):
+        fail(key, f"expected a positive number, got {_show(v)}")
+    try:
+        f = float(v)
+    except (OverflowError, ValueError, TypeError):
+        f = math.inf
+    if not math.isfinite(f) or f <= 0:
+        fail(key, f"expected a positive number, got {_show(v)}")
+    u = f" {unit}" if unit else ""
+    if lo is not None and f < lo:
+        fail(key, f"{num(f)}{u} is below the smallest allowed {num(lo)}{u} (finer than a "
+                  f"scene measurement can be)")
+    if hi is not None and f > hi:
+        fail(key, f"{num(f)}{u} exceeds the largest allowed {num(hi)}{u}")
+    return f
 
 
 def _confidence(key: str, v, n_categories: int) -> float:
     """A probability in (1/K, 1): at chance level or below a mismatch would not cost anything."""
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        fail(key, f"expected a probability, got {v!r}")
-    v = float(v)
+    v = _float(key, v, "a probability")
     if not 0.0 < v < 1.0:
         fail(key, f"{v:g} must be strictly between 0 and 1 (1 would make a mismatch "
                   f"infinitely unlikely)")
@@ -123,25 +231,25 @@ def _confidence(key: str, v, n_categories: int) -> float:
 
 def _table(key: str, v) -> Mapping:
     if not isinstance(v, Mapping):
-        fail(key, f"expected a table, got {v!r}")
+        fail(key, f"expected a table, got {_show(v)}")
     return v
 
 
 def _keys(key: str, raw: Mapping, allowed) -> None:
     for k in raw:
         if k not in allowed:
-            fail(f"{key}.{k}" if key else k,
+            fail(f"{key}.{_k(k)}" if key else _k(k),
                  f"unknown key; allowed: {', '.join(allowed)}{_suggest(k, allowed)}")
 
 
 def _segment(key: str, name) -> str:
     if not isinstance(name, str):
-        fail(key, f"expected a segment name, got {name!r}")
+        fail(key, f"expected a segment name, got {_show(name)}")
     if name in LANDMARK_ALIASES:
         return LANDMARK_ALIASES[name]
     if name not in SEGMENTS:
         hint = _suggest(name, (*SEGMENTS, *LANDMARK_ALIASES))
-        fail(key, f"unknown segment {name!r}; segments: {', '.join(SEGMENTS)} (aliases: "
+        fail(key, f"unknown segment {_show(name)}; segments: {', '.join(SEGMENTS)} (aliases: "
                   f"{', '.join(LANDMARK_ALIASES)}){hint}")
     return name
 
@@ -216,8 +324,10 @@ def _parse_landmark(key: str, name, raw) -> Landmark:
         raw = {"x_m": raw.x_m, "y_m": raw.y_m, "z_m": raw.z_m, "sd_m": list(raw.sd_m)}
     raw = _table(key, raw)
     _keys(key, raw, ("x_m", "y_m", "z_m", "sd_m"))
-    vals = {a: (None if raw.get(f"{a}_m") is None else _number(f"{key}.{a}_m", raw[f"{a}_m"]))
-            for a in _AXES}
+    lim = {"x": (-POSITION_LIMIT_M, POSITION_LIMIT_M), "y": (-POSITION_LIMIT_M, POSITION_LIMIT_M),
+           "z": (None, MAX_HEIGHT_M)}
+    vals = {a: (None if raw.get(f"{a}_m") is None else
+                _number(f"{key}.{a}_m", raw[f"{a}_m"], *lim[a], "m")) for a in _AXES}
     if all(v is None for v in vals.values()):
         fail(key, "give at least one of x_m, y_m, z_m")
     if "sd_m" not in raw:
@@ -225,17 +335,20 @@ def _parse_landmark(key: str, name, raw) -> Landmark:
     sd = raw["sd_m"]
     if isinstance(sd, (list, tuple)):
         if len(sd) != 3:
-            fail(f"{key}.sd_m", f"expected one number or [sd_x, sd_y, sd_z], got {sd!r}")
-        sds = tuple(_positive(f"{key}.sd_m[{i}]", s) for i, s in enumerate(sd))
+            fail(f"{key}.sd_m", f"expected one number or [sd_x, sd_y, sd_z], got {_show(sd)}")
+        sds = tuple(_positive(f"{key}.sd_m[{i}]", s, SD_MIN_M, SD_MAX_M, "m")
+                    for i, s in enumerate(sd))
     else:
-        sds = (_positive(f"{key}.sd_m", sd),) * 3
+        sds = (_positive(f"{key}.sd_m", sd, SD_MIN_M, SD_MAX_M, "m"),) * 3
     if vals["z"] is not None and vals["z"] < -FLOOR_TOLERANCE_M:
         fail(f"{key}.z_m", f"{vals['z']:g} m is more than {FLOOR_TOLERANCE_M:g} m below the "
                            f"floor (z = 0)")
     return Landmark(seg, vals["x"], vals["y"], vals["z"], sds)
 
 
-def _parse_measure(key: str, raw, value_key: str, sd_key: str) -> Measure:
+def _parse_measure(key: str, raw, value_key: str, sd_key: str, value_range: tuple,
+                   sd_range: tuple, unit: str) -> Measure:
+    """A value within ``value_range`` and its sd within ``sd_range`` (both in ``unit``)."""
     if isinstance(raw, Measure):
         raw = {value_key: raw.value, sd_key: raw.sd}
     raw = _table(key, raw)
@@ -244,8 +357,8 @@ def _parse_measure(key: str, raw, value_key: str, sd_key: str) -> Measure:
         fail(f"{key}.{value_key}", "missing")
     if sd_key not in raw:
         fail(f"{key}.{sd_key}", "missing: every measurement needs its standard deviation")
-    return Measure(_number(f"{key}.{value_key}", raw[value_key]),
-                   _positive(f"{key}.{sd_key}", raw[sd_key]))
+    return Measure(_number(f"{key}.{value_key}", raw[value_key], *value_range, unit),
+                   _positive(f"{key}.{sd_key}", raw[sd_key], *sd_range, unit))
 
 
 def _parse_label(key: str, raw) -> Label:
@@ -256,8 +369,8 @@ def _parse_label(key: str, raw) -> Label:
     raw = _table(key, raw)
     _keys(key, raw, ("value", "confidence"))
     v = raw.get("value")
-    if v not in OBSERVABLE_LABELS:
-        fail(f"{key}.value", f"unknown label {v!r}; allowed: {', '.join(OBSERVABLE_LABELS)}"
+    if not isinstance(v, str) or v not in OBSERVABLE_LABELS:
+        fail(f"{key}.value", f"unknown label {_show(v)}; allowed: {', '.join(OBSERVABLE_LABELS)}"
                              f"{_suggest(v, OBSERVABLE_LABELS)}")
     c = _confidence(f"{key}.confidence", raw.get("confidence", DEFAULT_CONFIDENCE),
                     len(OBSERVABLE_LABELS))
@@ -272,11 +385,12 @@ def _parse_head_impact(key: str, raw) -> HeadImpact:
     _keys(key, raw, ("present", "threshold_N", "confidence"))
     p = raw.get("present")
     if not isinstance(p, bool):
-        fail(f"{key}.present", f"expected true or false, got {p!r}")
+        fail(f"{key}.present", f"expected true or false, got {_show(p)}")
     if "threshold_N" not in raw:
         fail(f"{key}.threshold_N", "missing: the peak head force that counts as an impact")
     conf = _confidence(f"{key}.confidence", raw.get("confidence", DEFAULT_CONFIDENCE), 2)
-    return HeadImpact(p, _positive(f"{key}.threshold_N", raw["threshold_N"]), conf)
+    return HeadImpact(p, _positive(f"{key}.threshold_N", raw["threshold_N"], None,
+                                   THRESHOLD_MAX_N, "N"), conf)
 
 
 def _parse_first_impact(key: str, raw) -> FirstImpact:
@@ -293,11 +407,60 @@ def _parse_first_impact(key: str, raw) -> FirstImpact:
 
 def _dof(key: str, name) -> str:
     if not isinstance(name, str):
-        fail(key, f"expected a DoF name, got {name!r}")
+        fail(key, f"expected a DoF name, got {_show(name)}")
     base = name[:-4] if name.endswith("_deg") else name
     if base not in DOF_NAMES:
-        fail(key, f"unknown DoF {name!r}{_suggest(base, DOF_NAMES)} (fallsweep.body.joints)")
+        fail(key, f"unknown DoF {_show(name)}{_suggest(base, DOF_NAMES)} "
+                  f"(fallsweep.body.joints)")
     return base
+
+
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _no_duplicates(pairs):
+    seen = {}
+    for k, v in pairs:
+        if k in seen:
+            raise _DuplicateKey(k)
+        seen[k] = v
+    return seen
+
+
+def load_document(path, data: bytes | None = None, kind: str | None = None) -> Any:
+    """The parsed content of a TOML file, or of a JSON file (``.json``, or ``kind="JSON"``);
+    UTF-8 (a byte-order mark is skipped).  ``data``: the file's bytes, if read already.  Every
+    failure is an InputError naming the file: not UTF-8, not valid TOML/JSON (with the
+    parser's position), a JSON object that repeats a key (naming it; TOML refuses repeated
+    keys itself), numbers beyond the parser's limits, nesting too deep."""
+    p = Path(path)
+    if data is None:
+        try:
+            data = p.read_bytes()
+        except OSError as exc:
+            raise InputError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    kind = kind or ("JSON" if p.suffix.lower() == ".json" else "TOML")
+    is_json = kind == "JSON"
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{p}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as "
+                         f"UTF-8") from None
+    try:
+        if is_json:
+            return json.loads(text, object_pairs_hook=_no_duplicates)
+        return tomllib.loads(text)
+    except _DuplicateKey as exc:
+        raise InputError(f"{p}: not valid JSON (key {_show(exc.args[0], 40)} is given twice "
+                         f"in one object)") from None
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(f"{p}: not valid {kind} ({_clip(exc)})") from None
+    except RecursionError:
+        raise InputError(f"{p}: not valid {kind} (nested too deeply)") from None
+    except ValueError as exc:                   # e.g. Python's limit on integer digits
+        why = "a number has more digits than allowed" if "digits" in str(exc) else _clip(exc)
+        raise InputError(f"{p}: not valid {kind} ({why})") from None
 
 
 @dataclass(frozen=True)
@@ -324,29 +487,35 @@ class Observation:
     def __post_init__(self):
         pre = self._prefix
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        if self.datum not in DATUMS:
-            fail(f"{pre}datum", f"{self.datum!r} is not allowed; allowed: {', '.join(DATUMS)}")
+        if not isinstance(self.datum, str) or self.datum not in DATUMS:
+            fail(f"{pre}datum", f"{_show(self.datum)} is not allowed; allowed: "
+                                f"{', '.join(DATUMS)}")
         if not isinstance(self.note, str):
-            fail(f"{pre}note", f"expected a string, got {self.note!r}")
+            fail(f"{pre}note", f"expected a string, got {_show(self.note)}")
         pos = {}
         for name, raw in _table(f"{pre}positions", self.positions).items():
-            lm = _parse_landmark(f"{pre}positions.{name}", name, raw)
+            lm = _parse_landmark(f"{pre}positions.{_k(name)}", name, raw)
             if lm.segment in pos:
-                fail(f"{pre}positions.{name}", f"{lm.segment} is given twice")
+                fail(f"{pre}positions.{_k(name)}", f"{lm.segment} is given twice (once by "
+                                                   f"its alias)")
             pos[lm.segment] = lm
         set_("positions", pos)
         joints = {}
         for name, raw in _table(f"{pre}joints", self.joints).items():
-            dof = _dof(f"{pre}joints.{name}", name)
+            dof = _dof(f"{pre}joints.{_k(name)}", name)
             if dof in joints:
-                fail(f"{pre}joints.{name}", f"{dof} is given twice")
-            joints[dof] = _parse_measure(f"{pre}joints.{name}", raw, "angle_deg", "sd_deg")
+                fail(f"{pre}joints.{_k(name)}", f"{dof} is given twice (with and without _deg)")
+            joints[dof] = _parse_measure(f"{pre}joints.{_k(name)}", raw, "angle_deg", "sd_deg",
+                                         joint_angle_bounds(dof), (SD_MIN_DEG, SD_MAX_DEG),
+                                         "deg")
         set_("joints", joints)
         landing = {}
         for name, raw in _table(f"{pre}landing", self.landing).items():
-            if name not in ("head", "pelvis"):
-                fail(f"{pre}landing.{name}", "unknown landmark; allowed: head, pelvis")
-            landing[name] = _parse_measure(f"{pre}landing.{name}", raw, "distance_m", "sd_m")
+            if not isinstance(name, str) or name not in ("head", "pelvis"):
+                fail(f"{pre}landing.{_k(name)}", "unknown landmark; allowed: head, pelvis")
+            landing[name] = _parse_measure(f"{pre}landing.{name}", raw, "distance_m", "sd_m",
+                                           (-POSITION_LIMIT_M, POSITION_LIMIT_M),
+                                           (SD_MIN_M, SD_MAX_M), "m")
         set_("landing", landing)
         if self.label is not None:
             set_("label", _parse_label(f"{pre}label", self.label))
@@ -376,12 +545,10 @@ class Observation:
         try:
             text = p.read_bytes()
         except OSError as exc:
-            raise InputError(f"{p}: cannot read ({exc.strerror})") from None
-        try:
-            raw = json.loads(text) if p.suffix.lower() == ".json" else tomllib.loads(text.decode())
-        except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            kind = "JSON" if p.suffix.lower() == ".json" else "TOML"
-            raise InputError(f"{p}: not valid {kind} ({exc})") from None
+            raise InputError(f"{p}: cannot read ({exc.strerror or exc})") from None
+        except ValueError as exc:               # e.g. a NUL byte in the path
+            raise InputError(f"{_show(str(path))}: cannot read ({exc})") from None
+        raw = load_document(p, text)
         if isinstance(raw, Mapping) and isinstance(raw.get("observation"), Mapping):
             return cls.from_dict(raw["observation"], prefix="observation.")
         return cls.from_dict(raw)

@@ -49,7 +49,7 @@ from fallsweep.scenario import Scenario
 from fallsweep.errors import fail
 from fallsweep.inverse.discrepancy import discrepancy
 from fallsweep.inverse.case import (CASE_KEYS, CASE_OPTIONS, METHODS, Case, check_int,
-                                    check_options, load_case, resolve_config,
+                                    check_mode_labels, check_options, load_case, resolve_config,
                                     resolve_observation)
 from fallsweep.inverse.posterior import (FLAGGED_STATUS, MIN_ACCEPTED, QUANTILES, abc_posterior,
                                          credible_intervals, rank_candidates, usable_rows)
@@ -323,6 +323,7 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     t_start = time.perf_counter()
     obs = resolve_observation(observation)
     cfg = resolve_config(space, config)
+    check_mode_labels(cfg.space, "space.mode")     # a near-miss of walk_off/push/jump: refused
     o = check_options(dict(budget=budget, method=method, seed=seed, top_k=top_k,
                            unknown_facing=unknown_facing, batch_size=batch_size, rounds=rounds,
                            elite_fraction=elite_fraction, accept_fraction=accept_fraction,

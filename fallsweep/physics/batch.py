@@ -140,7 +140,8 @@ def advance(static: Static, mx: mjx.Model, inp: FallInputs, state: State, k, hea
 def finish(static: Static, state: State, torso: int) -> dict:
     d = state.d
     b = jnp.asarray(static.body_ids)
-    res = red.finalize(state.c, d.time, d.qpos, d.xipos[b], d.xmat[b[torso]].reshape(3, 3))
+    res = red.finalize(state.c, d.time, d.qpos, d.xipos[b], d.xmat[b[torso]].reshape(3, 3),
+                       state.last.env_depth_m)
     res["time_end"] = d.time
     return res
 

@@ -14,7 +14,9 @@ dynamics.applied_forces, ported to C) -> mj_fwdAcceleration -> the linearly impl
 * Reductions: the C code advances all lanes ``block`` steps, writing the per-step quantities
   that ``reductions.update`` consumes (pre-step state, as in ``batch.rollout``); a jitted JAX
   function folds each block into the carry (the same ``reductions.update``, float32 as on the
-  MJX path), and ``reductions.finalize`` makes the results.
+  MJX path), and ``reductions.finalize`` makes the results, the status included: it is
+  computed in JAX for both backends (the C code computes none), from the carry and the last
+  step's record (its env_depth, for "airborne", as MJX passes its last step sample).
 * Layouts: every buffer shared with C (fs_static, fs_lane, the per-step record) and the limits
   that size the C arrays are defined here once (``_STATIC_SPEC``, ``_lane_spec``,
   ``RECORD_FIELDS``); ``header_source`` generates the C header from them, and ``check_layout``
@@ -427,8 +429,8 @@ def _reduce_block(carry, rec, valid, dt, head: int, pelvis: int, n15: int, n36: 
 
 
 @jax.jit
-def _finalize(carry, t_end, qpos, xipos, torso_xmat):
-    return jax.vmap(red.finalize)(carry, t_end, qpos, xipos, torso_xmat)
+def _finalize(carry, t_end, qpos, xipos, torso_xmat, last_env_depth):
+    return jax.vmap(red.finalize)(carry, t_end, qpos, xipos, torso_xmat, last_env_depth)
 
 
 def _fold(nb: NativeBatch, static: Static, n_steps: int, head: int, block: int,
@@ -438,12 +440,14 @@ def _fold(nb: NativeBatch, static: Static, n_steps: int, head: int, block: int,
     block the physics is stepped ``every`` steps at a time (default: the whole block) and
     ``after_piece(record)`` is called after each piece; how the steps are cut does not change
     the C stepping (tests/test_native.py), and the blocks are the same whatever ``every``, so
-    the reductions are bit for bit the same."""
+    the reductions are bit for bit the same.  Returns (carries, the (B, G) env_depth of the
+    last step's record: reductions.finalize's ``last_env_depth``)."""
     n15, n36 = red.hic_windows(float(static.dt))
     dt = jnp.float32(static.dt)
     block = max(1, min(int(block), int(n_steps)))
     every = block if every is None else max(1, int(every))
     carry = _carry0(nb.n, n36)
+    last_depth = np.zeros((nb.n, G), np.float32)
     done = 0
     while done < n_steps:
         k_block = min(block, n_steps - done)
@@ -455,21 +459,23 @@ def _fold(nb: NativeBatch, static: Static, n_steps: int, head: int, block: int,
             if after_piece is not None:
                 after_piece(pieces[-1])
         rec = pieces[0] if len(pieces) == 1 else np.concatenate(pieces, axis=1)
+        last_depth = np.array(record_field(rec[:, k_block - 1], "env_depth"), np.float32)
         if k_block < block:
             rec = np.concatenate([rec, np.zeros((nb.n, block - k_block, nb.rsize), np.float32)],
                                  axis=1)
         carry = _reduce_block(carry, rec, np.arange(block) < k_block, dt, head, 0, n15, n36)
         done += k_block
-    return carry
+    return carry, last_depth
 
 
-def _results(nb: NativeBatch, static: Static, carry, torso: int) -> dict:
+def _results(nb: NativeBatch, static: Static, folded, torso: int) -> dict:
+    carry, last_depth = folded
     b = np.asarray(static.body_ids)
     xipos = np.array([d.xipos[b] for d in nb.datas])
     torso_xmat = np.array([d.xmat[b[torso]].reshape(3, 3) for d in nb.datas])
     t_end = nb.time
     res = _finalize(carry, t_end.astype(np.float32), nb.qpos.astype(np.float32),
-                    xipos.astype(np.float32), torso_xmat.astype(np.float32))
+                    xipos.astype(np.float32), torso_xmat.astype(np.float32), last_depth)
     out = {k: np.asarray(v) for k, v in res.items()}
     out["time_end"] = t_end.astype(np.float32)
     return out

@@ -13,7 +13,9 @@ Per fall (G = 15 segments, in fallsweep.body.segments.TREE_ORDER):
 * landing: the first floor contact of a segment that was not on the floor at t = 0, its time
   and the head and pelvis CoM positions at that instant;
 * rest and status: last time any segment CoM moved faster than REST_SPEED_MPS; largest
-  penetration; non-finite or runaway states.
+  penetration; non-finite or runaway states; still in the air at the end (:func:`status_code`,
+  from the last step's contact depths, which the callers pass to :func:`finalize`: the scan
+  carry is not changed by it).
 
 HIC (Versace 1971 / FMVSS 208 form, reference file validation-data.md section 5):
 HIC = max over t1 < t2, t2 - t1 <= W, of (t2 - t1) [ (1/(t2 - t1)) int_t1^t2 a dt ]^2.5, a in g.
@@ -39,6 +41,7 @@ REST_SPEED_MPS = 0.1            #: a fall is at rest once every segment CoM is s
 UNSTABLE_SPEED_MPS = 100.0      #: a segment faster than this is a numerical blow-up
 PENETRATION_LIMIT_M = 0.03      #: deeper than this into the environment = flagged
 SUPPORT_WINDOW_S = 0.01         #: contacts made in the first 10 ms are the initial support
+REST_WINDOW_S = 0.05            #: moving in the last 50 ms = not at rest
 BRIC_CRIT_RADPS = (66.25, 56.45, 42.87)   #: Takhounts et al. (2013)
 
 
@@ -145,14 +148,39 @@ def update(c: Carry, t, dt, head: int, pelvis: int, env_force, env_depth, floor_
         step=c.step + 1)
 
 
-def finalize(c: Carry, t_end, qpos, xipos, torso_xmat):
-    """Per-fall results (a flat dict of arrays) from the final carry and state."""
-    crit = jnp.asarray(BRIC_CRIT_RADPS, c.head_peak_w_axes.dtype)
-    bric = jnp.sqrt(jnp.sum((c.head_peak_w_axes / crit) ** 2))
+def airborne(c: Carry, xipos, last_env_depth):
+    """Still in the air at the end: no segment touched the environment (floor, platform, wall,
+    railing) at the last step (``last_env_depth`` (G,) all 0), the body never reached the floor
+    after its initial support (no landing), and every segment CoM is above the floor (z > 0).
+    A fall off a platform still in flight, or a jump not yet come down; not a bounce after
+    the landing (docs/decisions.md S1)."""
+    return ((c.step > 0) & jnp.all(last_env_depth <= 0.0) & jnp.isinf(c.landing_time)
+            & jnp.all(xipos[:, 2] > 0.0))
+
+
+def status_code(c: Carry, t_end, qpos, xipos, last_env_depth=None):
+    """The fall's status code (fallsweep.physics.status.STATUS), the first that applies: 1
+    unstable (non-finite state or a segment faster than UNSTABLE_SPEED_MPS), 2 penetration
+    (deeper than PENETRATION_LIMIT_M), 4 airborne (:func:`airborne`; only with
+    ``last_env_depth``), 3 not_at_rest (moving in the last REST_WINDOW_S), else 0 ok.  The one
+    status rule of both backends: MJX passes its state's last step sample
+    (fallsweep.physics.batch.finish), the native backend the last step of its C record
+    (fallsweep.physics.native), both fold the same carry and call this."""
     finite = jnp.all(jnp.isfinite(qpos)) & jnp.isfinite(c.max_speed)
     unstable = (~finite) | (c.max_speed > UNSTABLE_SPEED_MPS)
-    status = jnp.where(unstable, 1, jnp.where(c.max_depth > PENETRATION_LIMIT_M, 2,
-                       jnp.where(c.last_moving >= t_end - 0.05, 3, 0)))
+    not_at_rest = jnp.where(c.last_moving >= t_end - REST_WINDOW_S, 3, 0)
+    if last_env_depth is not None:
+        not_at_rest = jnp.where(airborne(c, xipos, last_env_depth), 4, not_at_rest)
+    return jnp.where(unstable, 1, jnp.where(c.max_depth > PENETRATION_LIMIT_M, 2, not_at_rest))
+
+
+def finalize(c: Carry, t_end, qpos, xipos, torso_xmat, last_env_depth=None):
+    """Per-fall results (a flat dict of arrays) from the final carry and state;
+    ``last_env_depth``: the (G,) environment contact depths of the last step (the airborne
+    status; without it a fall in flight is not_at_rest, as before it existed)."""
+    crit = jnp.asarray(BRIC_CRIT_RADPS, c.head_peak_w_axes.dtype)
+    bric = jnp.sqrt(jnp.sum((c.head_peak_w_axes / crit) ** 2))
+    status = status_code(c, t_end, qpos, xipos, last_env_depth)
     first_seg = jnp.argmin(c.first_contact)
     return dict(
         status=status.astype(jnp.int32),

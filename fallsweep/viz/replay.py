@@ -18,7 +18,26 @@ bit for bit.  It can, because:
   program.
 
 The backend must be the run's (a CPU and a GPU disagree in the last bits, and chaos makes them
-diverge after impacts); a different backend is a one-line error.  A table of the native
+diverge after impacts); a different backend is a one-line error.
+
+Before simulating, ``replay`` checks that the row is what it claims to be (a mismatch is a
+one-line ReplayError): the table's recorded ``config_hash`` is the hash of its recorded config
+(an edited record, or a fallsweep that reads the config otherwise, is refused); a sweep table's
+rows are the run's samples in order (row ``r`` of the run is ``sample_id`` r, so the chunk and
+its lanes are the sweep's), and their ``param.*`` values are exactly (float64) the samples the
+recorded config's plan draws for those ``sample_id``s; an inverse table's ``sample_id``s are
+unique, the first round's rows are exactly the prior's draws, and every row's parameters are
+inside the prior, with the fixed ones at their value and the mode rules applied.
+
+Limitation, float32 inputs: the inputs are rebuilt from the float64 ``param.*`` columns, but
+the Scenario rounds every input to float32 (for the float64 native backend too: its C code
+takes the same float32 leaves), so two values that round to the same float32 simulate the
+same fall, and the bit-for-bit check of the results cannot see an input changed below float32
+resolution (about 1e-7 relative).  The plan check above compares the float64 values and closes
+that gap for sweep tables and an inverse search's first round; later inverse rounds (CEM
+proposals, not re-drawn here) are checked against the prior's support only
+(``Replay.inputs_checked`` says which check a row had).  Simulating the native backend's inputs
+in float64 would change native tables, and is not done.  A table of the native
 backend (``backend = "native"``) is replayed by it (fallsweep.physics.native.
 rollouts_native_recorded: the same per-lane C stepping, the records folded in the sweep's
 blocks).
@@ -75,6 +94,9 @@ class Replay:
     lane_inputs: object
     dt: float
     record: dict = field(default_factory=dict)
+    #: how the row's inputs were checked against its run ("plan": exactly the recorded plan's
+    #: samples; "support": inside the prior, see the module docstring)
+    inputs_checked: str = ""
 
     @property
     def exact(self) -> bool:
@@ -239,7 +261,11 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     if mjx_run and platform is not None and platform != jax.default_backend():
         raise ReplayError(f"{path}: simulated with MJX on {platform!r}, this process runs "
                           f"JAX on {jax.default_backend()!r}; replay on the run's platform")
-    cfg = load_config(rec["config"])
+    try:
+        cfg = load_config(rec["config"])
+    except ValueError as exc:
+        raise ReplayError(f"{path}: its recorded config is not valid here ({exc})") from None
+    _check_config_hash(path, rec, cfg)
     inverse = "inverse" in rec
     if inverse:
         chunk = int(rec["inverse"].get("batch_size", rec.get("chunk_size_resolved", 1)))
@@ -254,6 +280,7 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
         batch = pad_rows(part, chunk)
         rows = part
         lane = row - i * chunk
+    checked = _check_rows(path, df, rec, cfg, row, inverse, chunk)
     n_steps = int(rec.get("n_steps") or round(cfg.simulation.duration_s / cfg.simulation.dt_s))
     engine = Engine.of(cfg)
     sc = engine.scenario
@@ -273,7 +300,126 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     mismatches = [c for c in cols if not _same(stored[c], replayed[c])]
 
     return Replay(str(path), row, stored, replayed, mismatches, out, cfg, sc, lane_inputs, dt,
-                  rec)
+                  rec, checked)
+
+
+def _check_config_hash(path, rec: dict, cfg) -> None:
+    """The table's recorded config_hash is its recorded config's (ReplayError otherwise)."""
+    recorded = rec.get("config_hash")
+    if not isinstance(recorded, str):
+        raise ReplayError(f"{path}: its run record has no config_hash; cannot tell which config "
+                          f"made the table")
+    if cfg.hash() != recorded:
+        made_by = (rec.get("versions") or {}).get("fallsweep")
+        raise ReplayError(f"{path}: its recorded config hashes to {cfg.hash()}, not to the "
+                          f"recorded config_hash {recorded}: the record was edited, or this "
+                          f"fallsweep reads the config otherwise than the one that made it"
+                          + (f" ({made_by})" if made_by else ""))
+
+
+def _py(x):
+    """A NumPy scalar as the Python value it holds (for messages)."""
+    return x.item() if isinstance(x, np.generic) else x
+
+
+def _plan_rows(cfg, a: int, b: int) -> pd.DataFrame:
+    """Rows a..b-1 of the recorded config's sampling plan, as run_sweep draws them."""
+    from fallsweep import space as space_mod
+
+    args = (cfg.space, cfg.plan, cfg.n_samples, cfg.seed, cfg.simulation.rom_set)
+    plan = getattr(space_mod, "SamplePlan", None)
+    if plan is not None:                     # chunk by chunk, without the rows before a
+        return plan(*args).rows(a, b).reset_index(drop=True)
+    return space_mod.sample(*args).iloc[a:b].reset_index(drop=True)
+
+
+def _same_params(path, where: str, got: pd.DataFrame, want: pd.DataFrame, what: str) -> None:
+    """``got`` (a table's rows, param.* columns) holds exactly ``want``'s parameters."""
+    names = [c for c in want.columns if c != "sample_id"]
+    extra = sorted(c[len("param."):] for c in got.columns
+                   if c.startswith("param.") and c[len("param."):] not in names)
+    missing = [n for n in names if f"param.{n}" not in got.columns]
+    if extra or missing:
+        raise ReplayError(f"{path} {where}: its parameters ({', '.join(extra + missing)}) are "
+                          f"not those of {what}")
+    for n in names:
+        a, b = got[f"param.{n}"].to_numpy(), want[n].to_numpy()
+        if a.dtype == object or b.dtype == object:
+            bad = np.flatnonzero(a.astype(str) != b.astype(str))
+        else:
+            a, b = a.astype(np.float64), b.astype(np.float64)
+            bad = np.flatnonzero(~((a == b) | (np.isnan(a) & np.isnan(b))))
+        if bad.size:
+            j = int(bad[0])
+            sid = int(got["sample_id"].iloc[j])
+            raise ReplayError(f"{path} {where}: param.{n} = {_py(a[j])!r} of sample_id {sid} "
+                              f"is not {what}'s {_py(b[j])!r}: the row is not of this run")
+
+
+def _check_rows(path, df: pd.DataFrame, rec: dict, cfg, row: int, inverse: bool,
+                chunk: int) -> str:
+    """The row's sample_id and inputs are those of its run (module docstring); returns
+    Replay.inputs_checked."""
+    from fallsweep import space as space_mod
+
+    if "sample_id" not in df.columns:
+        raise ReplayError(f"{path}: no sample_id column (not a fallsweep results table)")
+    ids = df["sample_id"].to_numpy()
+    sid = int(ids[row])
+    where = f"row {row} (sample_id {sid})"
+    if not inverse:
+        i = row // chunk
+        a, b = i * chunk, min((i + 1) * chunk, len(df))
+        expect = np.arange(a, b)
+        if not np.array_equal(ids[a:b], expect):
+            j = int(np.flatnonzero(ids[a:b] != expect)[0])
+            raise ReplayError(f"{path} {where}: row {a + j} holds sample_id {int(ids[a + j])}, "
+                              f"not {a + j}: the table is not the sweep's own in sample order "
+                              f"(filtered, sorted or merged); replay the run's results.parquet")
+        n_plan = cfg.n_falls
+        if b > n_plan:
+            raise ReplayError(f"{path} {where}: the recorded config's plan has {n_plan} "
+                              f"samples, the table {len(df)} rows: the table is not of this run")
+        _same_params(path, where, df.iloc[a:b], _plan_rows(cfg, a, b),
+                     "the recorded config's plan")
+        return f"plan: sample {sid} of the recorded config's plan (float64, exact)"
+    if len(np.unique(ids)) != len(ids):
+        raise ReplayError(f"{path}: sample_id {sid} or another appears twice: not the rows of "
+                          f"one inverse search")
+    inv = rec.get("inverse") or {}
+    specs = {k: dict(v) for k, v in cfg.space.items()}
+    one = df.iloc[[row]]
+    sizes = inv.get("round_sizes") or []
+    method = inv.get("method")
+    if sizes and method in ("cem", "sobol", "random") and sid < int(sizes[0]):
+        plan = "sobol" if method in ("cem", "sobol") else "random"
+        first = space_mod.sample(specs, plan, int(sizes[0]), int(inv.get("seed", 0)),
+                                 cfg.simulation.rom_set)
+        _same_params(path, where, one, first.iloc[[sid]].reset_index(drop=True),
+                     "the prior's first-round draw")
+        return f"plan: draw {sid} of the search's first round (float64, exact)"
+    samples = _samples_of(one).reset_index(drop=True)
+    ruled = apply_mode_semantics(samples)
+    _same_params(path, where, one, ruled, "the mode rules applied to it")
+    off = space_mod.inactive_in(samples["mode"].iloc[0]) if "mode" in samples.columns else ()
+    for name, spec in specs.items():
+        if name in off:
+            continue                           # at its default: checked with the mode rules
+        v = samples[name].iloc[0] if name in samples.columns else None
+        kind = space_mod.spec_kind(spec)
+        ok = v is not None
+        if ok and kind == "fixed":
+            ok = v == spec["value"]
+        elif ok and kind == "values":
+            ok = v in spec["values"]
+        elif ok:
+            p = space_mod.parameter(name, cfg.simulation.rom_set)
+            lo, hi = space_mod.spec_support(spec, p)
+            ok = not isinstance(v, str) and lo <= float(v) <= hi
+        if not ok:
+            raise ReplayError(f"{path} {where}: param.{name} = {_py(v)!r} is outside the "
+                              f"recorded prior ({spec}): the row is not of this search")
+    return "support: inside the recorded prior, mode rules applied (a CEM proposal's draw)"
 
 
 def write_outputs(rp: Replay, out_dir, *, video: str | None = "gif") -> dict:
