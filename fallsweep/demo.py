@@ -45,6 +45,8 @@ STATUS_MEANING = {
                    "final.* columns are not a rest position - longer duration_s helps",
     "penetration": "a segment sank deeper into a surface than the contact law can represent",
     "unstable": "the integration diverged (NaN or runaway speed); never ranked as a match",
+    "airborne": "still in the air at the end of the simulated time (longer duration_s); "
+                "never ranked as a match",
 }
 
 

@@ -140,6 +140,8 @@ import numpy as np
 import pandas as pd
 from scipy.special import ndtr
 
+from fallsweep.physics.status import FLAGGED_STATUS
+
 # --- coefficients (each cites its source; see the module docstring for the doubts) -------------
 
 #: NHTSA lognormal head-injury curves, {AIS level: (mu, sigma)} of ln(HIC15).
@@ -476,9 +478,9 @@ def interpret(row) -> list[str]:
     raw.update(row_risks(row))
     lines: list[str] = []
     status = raw.get("status")
-    if isinstance(status, str) and status in ("unstable", "penetration"):
-        lines.append(f"status {status}: the simulation is flagged, the numbers below are not "
-                     "meaningful")
+    if isinstance(status, str) and status in FLAGGED_STATUS:
+        lines.append(f"status {status}: the fall is flagged (diverged, penetrated or not yet "
+                     "landed), the numbers below are not a result")
     hic15, hic36, bric = (_get(raw, "injury.hic15"), _get(raw, "injury.hic36"),
                           _get(raw, "injury.bric"))
     if np.isfinite(hic15):

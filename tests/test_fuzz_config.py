@@ -132,7 +132,8 @@ def valid_spec(rng, name, rom_set, plan, duration):
     if kind == "normal":
         sd = (hi - lo) / rng.uniform(10, 50)
         return {"dist": "normal", "mean": rng.uniform(lo + 4.5 * sd, hi - 4.5 * sd), "sd": sd}
-    return {"dist": "truncnormal", "mean": rng.uniform(lo, hi), "sd": (hi - lo) * rng.uniform(.01, 1),
+    # the mean within the range (a mean many sd outside it is refused: every draw at one edge)
+    return {"dist": "truncnormal", "mean": rng.uniform(a, b), "sd": (hi - lo) * rng.uniform(.01, 1),
             "range": [a, b]}
 
 

@@ -348,3 +348,16 @@ def test_nothing_to_sample_is_refused():
                                          r"\(1000 x 1000 x 1000\), more than the allowed 1e8"):
         sample({k: {"grid": [0, 10, 1000]} for k in ("pitch_deg", "roll_deg", "yaw_deg")},
                "grid")
+
+
+def test_a_truncnormal_mean_far_outside_its_range_is_refused():
+    """Issue 18 class 10: mean 1e9 with range [0, 100] drew 100.0 for every sample."""
+    from fallsweep.config import ConfigError, load_config
+
+    bad = {"name": "t", "space": {"push_force_N": {"dist": "truncnormal", "mean": 1e9, "sd": 10.0,
+                                                   "range": [0.0, 100.0]}}}
+    with pytest.raises(ConfigError, match=r"^space\.push_force_N\.mean: .*sd beyond the range"):
+        load_config(bad)
+    ok = {"name": "t", "space": {"push_force_N": {"dist": "truncnormal", "mean": 120.0, "sd": 10.0,
+                                                  "range": [0.0, 100.0]}}}
+    assert load_config(ok).space["push_force_N"]["mean"] == 120.0

@@ -166,6 +166,12 @@ def check_spec(key: str, p: Param, spec) -> dict:
                 fail(key, f"mean {num(m)} +- {NORMAL_SD_MARGIN:g} sd spans {num(a)} to "
                           f"{num(b)}, beyond the allowed {allowed(p.lo, p.hi, p.unit)}; "
                           f"use dist = \"truncnormal\" with a range")
+        else:   # truncnormal: the range must hold a fair part of the normal's mass
+            lo, hi = out["range"]
+            if m < lo - NORMAL_SD_MARGIN * sd or m > hi + NORMAL_SD_MARGIN * sd:
+                fail(f"{key}.mean", f"{num(m)} is more than {NORMAL_SD_MARGIN:g} sd beyond the "
+                                    f"range {num(lo)} to {num(hi)}, so every draw would sit at "
+                                    f"one edge; use a uniform range or move the mean")
         out["mean"], out["sd"] = m, sd
     return out
 

@@ -32,11 +32,13 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from fallsweep.body.segments import PARENT, SEGMENTS, TREE_ORDER  # noqa: E402
+from fallsweep.physics.status import FLAGGED_STATUS, STATUS  # noqa: E402
 from fallsweep.posture import LABELS  # noqa: E402
 
-FLAGGED = ("unstable", "penetration")
-#: every status of a results table (fallsweep.physics.reductions.STATUS; checked by a test)
-STATUSES = ("ok", "unstable", "penetration", "not_at_rest")
+#: the statuses never shown as results (unstable, penetration, airborne)
+FLAGGED = FLAGGED_STATUS
+#: every status of a results table (fallsweep.physics.status.STATUS)
+STATUSES = STATUS
 #: fall-mode labels of fallsweep.inverse.search.MODE_INACTIVE and the config docs ("mode" is a
 #: free string: other labels get a colour of their own from ``color_of``)
 MODES = ("walk_off", "push", "jump", "slip")
@@ -54,6 +56,7 @@ PALETTE: dict[str, str] = {
     "walk_off": "#e377c2", "push": "#393b79", "jump": "#bcbd22", "slip": "#637939",
     # statuses
     "ok": "#7f7f7f", "not_at_rest": "#000000", "unstable": "#d62728", "penetration": "#ff00ff",
+    "airborne": "#00bfff",
 }
 PALETTE.update(zip(SEGMENTS, (
     "#1f77b4", "#aec7e8", "#ff7f0e", "#ffbb78", "#2ca02c", "#98df8a", "#ff9896", "#9467bd",

@@ -60,6 +60,7 @@ from fallsweep.engine import Engine, pad_rows
 from fallsweep.space import apply_mode_semantics
 from fallsweep.physics import batch as batch_mod
 from fallsweep.physics.native import rollouts_native_recorded
+from fallsweep.physics.status import FLAGGED_STATUS
 from fallsweep.results import results_frame
 
 
@@ -236,7 +237,7 @@ def pick_row(table, spec: str) -> int:
         hint = f", e.g. {numeric[0]}" if numeric else ""
         raise ReplayError(f"pick: column {col!r} is not numeric ({kind}); --pick takes a "
                           f"numeric column{hint}")
-    ok = df[~df["status"].isin(("unstable", "penetration"))][col].astype(float)
+    ok = df[~df["status"].isin(FLAGGED_STATUS)][col].astype(float)
     ok = ok[np.isfinite(ok)]
     if ok.empty:
         raise ReplayError(f"pick: no unflagged row with a finite {col!r} in {path}")
