@@ -3,8 +3,9 @@
 Runs the same small sweep in fresh processes: first with an empty cache directory (cold: the
 compile), then twice more with that directory (warm: JAX's persistent cache).  Each child
 process reports the time of its phases from its own start: imports, scenario build, first
-chunk (trace + compile or cache load + run), total.  The goal (issue #7) is compile + first
-result <= 5 s with a warm cache.
+chunk (trace + compile or cache load + run), total, and how many chunk programs it traced
+(MJX: a warm process deserializes the exported programs, fallsweep.physics.exported, and traces
+none).  The goal (issue #7, issue 14 item 6) is compile + first result <= 5 s with a warm cache.
 
     python bench/latency.py                      # appends a section to bench/RESULTS.md
     python bench/latency.py --falls 4 --duration 0.5 --no-write
@@ -39,7 +40,9 @@ cfg = {"name": "latency", "plan": "sobol", "n_samples": FALLS, "seed": 0, "chunk
 t1 = time.perf_counter()
 df = run_sweep(cfg, output_dir=OUTDIR, progress=False)
 t_first = time.perf_counter() - t1
+from fallsweep.physics import exported
 print(json.dumps({"import_s": t_import, "first_result_s": t_first,
+                  "traces": sum(exported.TRACES.values()),
                   "total_s": time.perf_counter() - t0, "backend": jax.default_backend(),
                   "rows": len(df)}))
 """
@@ -78,10 +81,11 @@ def main(argv=None) -> int:
                 rows.append((f"warm #{i + 1}", run_child(cache, a.falls, a.duration,
                                                          out + f"/w{i}", backend)))
         lines = [f"{'backend':8s} {'run':20s} {'import_s':>9s} {'first_result_s':>15s} "
-                 f"{'process_s':>10s}"]
+                 f"{'process_s':>10s} {'traces':>6s}"]
         for name, r in rows:
             lines.append(f"{backend:8s} {name:20s} {r['import_s']:9.2f} "
-                         f"{r['first_result_s']:15.2f} {r['process_wall_s']:10.2f}")
+                         f"{r['first_result_s']:15.2f} {r['process_wall_s']:10.2f} "
+                         f"{r['traces']:6d}")
         table = "\n".join(lines)
         print(table)
         cold = rows[0][1]["first_result_s"]

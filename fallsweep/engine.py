@@ -7,7 +7,9 @@ ROM set, locks) on its backend:
 
 * ``"mjx"`` - fallsweep.physics.batch.rollouts, the one compiled batched program per
   (scenario static, chunk size); the number of steps is an argument, so every call of one
-  chunk size shares it.  The MJX model is put on a device when it is first needed;
+  chunk size shares it.  Its programs are exported once and deserialized by later processes
+  (fallsweep.physics.exported: a warm process does not trace them).  The MJX model is put on a
+  device when it is first needed;
 * ``"native"`` - fallsweep.physics.native.rollouts_native, MuJoCo C with the same laws over all
   CPU cores (no MJX model is ever built).
 

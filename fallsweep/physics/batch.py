@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
+from fallsweep.physics import exported
 from fallsweep.physics import reductions as red
 from fallsweep.physics.dynamics import Controls, PhysicsParams, Static, mjx_step
 
@@ -163,22 +164,38 @@ def rollout(static: Static, mx: mjx.Model, inp: FallInputs, n_steps: int, record
     return finish(static, state, torso), traj
 
 
-@functools.partial(jax.jit, static_argnames=("static", "head"))
-def chunk_start(static: Static, mx: mjx.Model, inputs: FallInputs, head: int) -> State:
-    """Initial states of a chunk of falls (leading batch axis)."""
+def start_batch(mx: mjx.Model, inputs: FallInputs, *, static: Static, head: int) -> State:
+    """Initial states of a chunk of falls (leading batch axis); the start program's body."""
     return jax.vmap(lambda inp: start(static, mx, inp, head))(inputs)
 
 
-@functools.partial(jax.jit, static_argnames=("static", "head"), donate_argnames=("state",))
-def chunk_advance(static: Static, mx: mjx.Model, inputs: FallInputs, state: State, k,
+def advance_batch(mx: mjx.Model, inputs: FallInputs, state: State, k, *, static: Static,
                   head: int) -> State:
-    """``k`` more steps of every fall of a chunk: the sweep's one compiled physics program."""
+    """``k`` more steps of every fall of a chunk; the advance program's body."""
     return jax.vmap(lambda inp, s: advance(static, mx, inp, s, k, head))(inputs, state)
 
 
-@functools.partial(jax.jit, static_argnames=("static", "torso"))
-def chunk_finish(static: Static, state: State, torso: int) -> dict:
+def finish_batch(state: State, *, static: Static, torso: int) -> dict:
+    """The reductions of a chunk; the finish program's body."""
     return jax.vmap(lambda s: finish(static, s, torso))(state)
+
+
+def chunk_start(static: Static, mx: mjx.Model, inputs: FallInputs, head: int) -> State:
+    """Initial states of a chunk of falls (leading batch axis), through the exported start
+    program (fallsweep.physics.exported: traced once per program, then deserialized)."""
+    return exported.call("start", start_batch, {"static": static, "head": head}, (mx, inputs))
+
+
+def chunk_advance(static: Static, mx: mjx.Model, inputs: FallInputs, state: State, k,
+                  head: int) -> State:
+    """``k`` (an int32 array) more steps of every fall of a chunk: the sweep's one compiled
+    physics program, exported; ``state`` is donated."""
+    return exported.call("advance", advance_batch, {"static": static, "head": head},
+                         (mx, inputs, state, k), donate=(2,))
+
+
+def chunk_finish(static: Static, state: State, torso: int) -> dict:
+    return exported.call("finish", finish_batch, {"static": static, "torso": torso}, (state,))
 
 
 def rollouts(static: Static, mx: mjx.Model, inputs: FallInputs, n_steps: int, head: int,
@@ -200,13 +217,16 @@ def advance_chunk(static: Static, mx: mjx.Model, inputs: FallInputs, state: Stat
 
 
 def lower_rollouts(static: Static, mx: mjx.Model, inputs: FallInputs, head: int):
-    """``chunk_advance`` lowered for a chunk shape (compile time, memory analysis)."""
-    state = jax.eval_shape(lambda i: chunk_start(static, mx, i, head), inputs)
-    return chunk_advance.lower(static, mx, inputs, state, jnp.int32(1), head)
+    """The advance program lowered for a chunk shape (compile time, memory analysis): the
+    exported program the chunks run, under ``jax.jit`` with the state donated."""
+    state = exported.out_shapes("start", start_batch, {"static": static, "head": head},
+                                (mx, inputs))
+    return exported.lower("advance", advance_batch, {"static": static, "head": head},
+                          (mx, inputs, state, jnp.int32(1)), donate=(2,))
 
 
 def _cache_size() -> int:
-    return chunk_advance._cache_size()
+    return exported.programs("advance")
 
 
 rollouts._cache_size = _cache_size
