@@ -31,7 +31,7 @@ def _cmd_run(args) -> int:
     cfg = load_config(args.config, _overrides(args))
     df = run_sweep(cfg, output_dir=args.output_dir, progress=not args.quiet,
                    devices=args.devices, ray_address=args.ray, repair=args.repair)
-    out = Path(args.output_dir or cfg.output_dir) / cfg.name / "results.parquet"
+    out = Path(args.output_dir or cfg.output_dir).expanduser() / cfg.name / "results.parquet"
     print(results_io.table_summary(df, out))
     return 0
 
