@@ -181,6 +181,15 @@ def _save(path: Path, exported: bytes, out_tree) -> None:
         pass
 
 
+def _lowering_platform(platform: str) -> str:
+    """The lowering platform jax.export names for a device platform: a device's platform is
+    "gpu" for CUDA and ROCm alike, an export's "cuda" or "rocm" (JAX's default export platform
+    on this host)."""
+    if platform == "gpu":
+        return jax.export.default_export_platform()
+    return platform
+
+
 def _build(name, fn, static, in_tree, avals, platform):
     """Trace + export ``fn(*args, **static)``: (the Exported, deserialized from its serialized
     bytes like a cached one, those bytes, the output tree structure)."""
@@ -194,7 +203,7 @@ def _build(name, fn, static, in_tree, avals, platform):
         return tuple(out_leaves)
 
     sds = [jax.ShapeDtypeStruct(s, np.dtype(d), weak_type=w) for s, d, w in avals]
-    exp = jax.export.export(jax.jit(flat), platforms=(platform,))(*sds)
+    exp = jax.export.export(jax.jit(flat), platforms=(_lowering_platform(platform),))(*sds)
     try:
         blob = exp.serialize()
     except ImportError:  # no flatbuffers: the in-memory artifact, nothing cached on disk
