@@ -14,17 +14,18 @@ from fallsweep.inverse.posterior import (FLAGGED_STATUS, MIN_ACCEPTED, abc_poste
 
 
 def test_rank_candidates_drops_flagged_and_undefined():
-    table = pd.DataFrame({"sample_id": np.arange(6),
-                          "status": ["unstable", "penetration", "ok", "not_at_rest", "ok", "ok"],
-                          "disc.total": [0.0, 0.1, 3.0, 1.0, np.nan, 2.0]})
+    table = pd.DataFrame({"sample_id": np.arange(7),
+                          "status": ["unstable", "penetration", "ok", "not_at_rest", "ok", "ok",
+                                     "airborne"],
+                          "disc.total": [0.0, 0.1, 3.0, 1.0, np.nan, 2.0, 0.05]})
     ranked = rank_candidates(table, top_k=10)
     assert ranked["sample_id"].tolist() == [3, 5, 2]
     assert ranked["search.rank"].tolist() == [1, 2, 3]
     post, eps = abc_posterior(table, accept_fraction=0.5)
     assert set(post["sample_id"]) <= {2, 3, 5}
     assert post["search.weight"].sum() == pytest.approx(1.0)
-    assert usable_rows(table).tolist() == [False, False, True, True, False, True]
-    assert set(FLAGGED_STATUS) == {"unstable", "penetration"}
+    assert usable_rows(table).tolist() == [False, False, True, True, False, True, False]
+    assert set(FLAGGED_STATUS) == {"unstable", "penetration", "airborne"}
 
 
 def scored(n=50, seed=0):
