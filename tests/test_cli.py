@@ -113,3 +113,12 @@ def test_readme_commands_never_collide_and_only_read_what_was_made():
             if target.startswith("results/") and target.count("/") == 1:
                 inverse = {f"results/{Path(a[1]).stem}" for a in cmds if a[0] == "inverse"}
                 assert target in made or target in inverse, f"{' '.join(argv)}: nothing made it"
+
+
+def test_a_sweep_refuses_a_mode_label_that_is_a_near_miss_of_a_rule(tmp_path, capsys):
+    """Issue 18 class 10: `mode = "Push"` switched nothing off in `fallsweep run`."""
+    assert main(["run", "quickstart", "--set", "space.mode=Push", "--backend", "native",
+                 "--output-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "space.mode" in err[0] and "'push'" in err[0]
+    assert not (tmp_path / "quickstart").exists()
