@@ -470,6 +470,11 @@ def row_risks(row) -> dict[str, float]:
     return {k: float(v[0]) for k, v in risk_columns(one).items()}
 
 
+def _levels(raw: dict, column: str, levels) -> str:
+    """'P(AIS2+) 31 %, P(AIS3+) 11 %, ...' from the risk columns ``column`` (with ``{n}``)."""
+    return ", ".join(f"P(AIS{n}+) {_pct(_get(raw, column.format(n=n)))}" for n in levels)
+
+
 def interpret(row) -> list[str]:
     """Human-readable injury-risk lines for one fall: a row of a results table (pd.Series or
     {column: value}).  Uses the row's ``risk.*`` columns, computed from its raw columns where
@@ -484,22 +489,18 @@ def interpret(row) -> list[str]:
     hic15, hic36, bric = (_get(raw, "injury.hic15"), _get(raw, "injury.hic36"),
                           _get(raw, "injury.bric"))
     if np.isfinite(hic15):
-        ps = ", ".join(f"P(AIS{n}+) {_pct(_get(raw, f'risk.head.ais{n}_hic15'))}"
-                       for n in HEAD_LEVELS)
         lim = "at or above" if hic15 >= FMVSS208_HIC15_LIMIT else "below"
-        lines.append(f"HIC15 {hic15:.0f}: {ps} (NHTSA lognormal curves: AIS3+ 2008 NCAP, "
-                     f"73 FR 40016; AIS2+/AIS4+ NHTSA 1999); {lim} the FMVSS 208 limit 700")
+        lines.append(f"HIC15 {hic15:.0f}: {_levels(raw, 'risk.head.ais{n}_hic15', HEAD_LEVELS)} "
+                     f"(NHTSA lognormal curves: AIS3+ 2008 NCAP, 73 FR 40016; AIS2+/AIS4+ NHTSA "
+                     f"1999); {lim} the FMVSS 208 limit 700")
     if np.isfinite(hic36):
-        ps = ", ".join(f"P(AIS{n}+) {_pct(_get(raw, f'risk.head.ais{n}_hic36_pm'))}"
-                       for n in HEAD_LEVELS)
         lim = "at or above" if hic36 >= FMVSS208_HIC36_LIMIT else "below"
-        lines.append(f"HIC36 {hic36:.0f}: {ps} (Prasad & Mertz 1985 logistic curves); "
-                     f"{lim} the FMVSS 208 limit 1000")
+        lines.append(f"HIC36 {hic36:.0f}: {_levels(raw, 'risk.head.ais{n}_hic36_pm', HEAD_LEVELS)} "
+                     f"(Prasad & Mertz 1985 logistic curves); {lim} the FMVSS 208 limit 1000")
     if np.isfinite(bric):
-        ps = ", ".join(f"P(AIS{n}+) {_pct(_get(raw, f'risk.brain.ais{n}_bric'))}"
-                       for n in BRIC_LEVELS)
-        lines.append(f"BrIC {bric:.2f}: brain {ps} (Takhounts et al. 2013 MPS-based Weibull; "
-                     "AIS3+/AIS4+ from NHTSA THOR criteria, unconfirmed)")
+        lines.append(f"BrIC {bric:.2f}: brain {_levels(raw, 'risk.brain.ais{n}_bric', BRIC_LEVELS)} "
+                     "(Takhounts et al. 2013 MPS-based Weibull; AIS3+/AIS4+ from NHTSA THOR "
+                     "criteria, unconfirmed)")
     head_f = _get(raw, "injury.head.peak_force_N")
     if np.isfinite(head_f):
         if head_f < SKULL_FRACTURE_MIN_N:

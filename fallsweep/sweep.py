@@ -16,7 +16,6 @@ import datetime as _dt
 import socket
 import time
 import warnings
-from pathlib import Path
 
 import jax
 import pandas as pd
@@ -26,7 +25,6 @@ from fallsweep import scaleout
 from fallsweep import space as space_mod
 from fallsweep.config import SweepConfig, check_output_dir, load_config
 from fallsweep.engine import Engine
-from fallsweep.inverse.case import check_mode_labels
 
 
 class SweepInterrupted(RuntimeError):
@@ -50,7 +48,7 @@ def run_sweep(config, overrides=(), *, output_dir=None, progress: bool = True,
     commit than the run's first chunks is a ResultsWarning; each chunk records its versions
     (the table's record lists the groups under ``chunk_versions``)."""
     cfg = config if isinstance(config, SweepConfig) else load_config(config, overrides)
-    check_mode_labels(cfg.space)    # a near-miss of walk_off/push/jump would switch nothing off
+    space_mod.check_mode_labels(cfg.space)    # a near-miss of walk_off/push/jump would switch nothing off
     devs = scaleout.resolve_devices(devices) if ray_address is None else None
     out_root = check_output_dir(output_dir if output_dir is not None else cfg.output_dir, name=cfg.name)
     samples = space_mod.SamplePlan(cfg.space, cfg.plan, cfg.n_samples, cfg.seed, cfg.simulation.rom_set)

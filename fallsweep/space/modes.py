@@ -26,12 +26,18 @@ Pure NumPy/pandas.
 
 from __future__ import annotations
 
+import difflib
+import re
+from collections.abc import Mapping
+
 import numpy as np
 import pandas as pd
 
+from fallsweep.errors import fail, show
+
 from fallsweep.space.registry import PARAMETERS
 
-__all__ = ["MODE_INACTIVE", "PUSH_PARAMETERS", "LAUNCH_VELOCITIES", "apply_mode_semantics",
+__all__ = ["check_mode_labels", "MODE_INACTIVE", "PUSH_PARAMETERS", "LAUNCH_VELOCITIES", "apply_mode_semantics",
            "active_mask", "inactive_in"]
 
 #: every parameter of the external push
@@ -75,3 +81,50 @@ def active_mask(modes, name: str) -> np.ndarray:
     modes = np.asarray(modes, dtype=object).astype(str)
     off = [m for m, names in MODE_INACTIVE.items() if name in names]
     return ~np.isin(modes, off)
+
+
+def _mode_rule_like(label: str) -> str | None:
+    """The mode-rule label (MODE_INACTIVE) that ``label`` resembles without being it: the same
+    up to case, spaces, hyphens or underscores, the same letters in another order, containing
+    it (``pushed``, ``walk_off_edge``) or a prefix of it (``walk``), or a close spelling
+    (difflib ratio >= 0.8: one letter off in a longer name); None when it is a rule's label or
+    unlike all of them."""
+    rules = tuple(MODE_INACTIVE)
+    if label in rules:
+        return None
+    norm = re.sub(r"[\s_-]+", "_", label.strip().lower()).strip("_")
+    squash = norm.replace("_", "")
+    for r in rules:
+        rs = r.replace("_", "")
+        if norm == r or squash == rs or sorted(squash) == sorted(rs) or r in norm \
+                or rs in squash or (len(squash) >= 3 and rs.startswith(squash)):
+            return r
+    close = difflib.get_close_matches(norm, rules, n=1, cutoff=0.8)
+    return close[0] if close else None
+
+
+def check_mode_labels(space: Mapping, key: str = "space.mode") -> None:
+    """Refuse a ``mode`` label of the (canonical) space ``space`` that looks like a mode rule's
+    label but is not one (it would switch nothing off, silently), and an empty one
+    (InputError naming ``key``, or ``key.values[i]``).  Labels unlike every rule's are modes in
+    which every parameter acts (fallsweep.space.modes)."""
+    spec = space.get("mode") if isinstance(space, Mapping) else None
+    if not isinstance(spec, Mapping):
+        return
+    if "value" in spec:
+        labels = [(key, spec["value"])]
+    else:
+        labels = [(f"{key}.values[{i}]", v) for i, v in enumerate(spec.get("values") or ())]
+    for k, label in labels:
+        if not isinstance(label, str):
+            continue                               # the space grammar refuses these
+        if not label.strip():
+            fail(k, "an empty mode label; give walk_off, push, jump (the modes with rules, "
+                    "fallsweep.space.modes) or a descriptive label such as slip")
+        rule = _mode_rule_like(label)
+        if rule is not None:
+            off = MODE_INACTIVE[rule]
+            what = ", ".join(off[:3]) + (f" and {len(off) - 3} more" if len(off) > 3 else "")
+            fail(k, f"{show(label)} is not a mode with rules but looks like {rule!r} (which "
+                    f"switches off {what}); write {rule!r}, or a label unlike "
+                    f"{', '.join(MODE_INACTIVE)} for a mode in which every parameter acts")

@@ -117,13 +117,11 @@ def check_spec(key: str, p: Param, spec) -> dict:
         g = spec["grid"]
         if not isinstance(g, (list, tuple)) or len(g) != 3:
             fail(f"{key}.grid", f"expected [lo, hi, n], got {show(g)}")
-        lo = check_value(f"{key}.grid", p, g[0], "lower bound")
-        hi = check_value(f"{key}.grid", p, g[1], "upper bound")
+        lo, hi = _bounds(f"{key}.grid", p, g[0], g[1])
         n = g[2]
         if isinstance(n, bool) or not isinstance(n, int) or not 2 <= n <= 1_000_000:
             fail(f"{key}.grid", f"n = {show(n)} must be an integer from 2 to 1000000")
-        if not lo < hi:
-            fail(f"{key}.grid", f"lower bound {num(lo)} is not below upper bound {num(hi)}")
+        _ordered(f"{key}.grid", lo, hi)
         return {"grid": [lo, hi, n]}
     dist = spec.get("dist", "uniform" if "range" in spec else None)
     if dist is None:
@@ -146,10 +144,8 @@ def check_spec(key: str, p: Param, spec) -> dict:
         r = spec["range"]
         if not isinstance(r, (list, tuple)) or len(r) != 2:
             fail(f"{key}.range", f"expected [lo, hi], got {show(r)}")
-        lo = check_value(f"{key}.range", p, r[0], "lower bound")
-        hi = check_value(f"{key}.range", p, r[1], "upper bound")
-        if not lo < hi:
-            fail(f"{key}.range", f"lower bound {num(lo)} is not below upper bound {num(hi)}")
+        lo, hi = _bounds(f"{key}.range", p, r[0], r[1])
+        _ordered(f"{key}.range", lo, hi)
         out["range"] = [lo, hi]
     if "mean" in need:
         m = spec["mean"]
@@ -174,6 +170,16 @@ def check_spec(key: str, p: Param, spec) -> dict:
                                     f"one edge; use a uniform range or move the mean")
         out["mean"], out["sd"] = m, sd
     return out
+
+
+def _bounds(key: str, p, lo, hi) -> tuple[float, float]:
+    """The lower and upper bound of a range or grid, each within the parameter's bounds."""
+    return check_value(key, p, lo, "lower bound"), check_value(key, p, hi, "upper bound")
+
+
+def _ordered(key: str, lo: float, hi: float) -> None:
+    if not lo < hi:
+        fail(key, f"lower bound {num(lo)} is not below upper bound {num(hi)}")
 
 
 def spec_support(spec: Mapping, p: Param) -> tuple[float, float]:
