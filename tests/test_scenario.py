@@ -126,8 +126,15 @@ def _inputs_rowwise(sc: Scenario, samples: pd.DataFrame) -> FallInputs:
 # helpers
 # --------------------------------------------------------------------------------------------
 
+#: float leaves may differ by this many units in the last place: the two builds use different
+#: NumPy paths (batched vs scalar sin/cos, matmul), equal bit for bit on the machine that wrote
+#: this test but not guaranteed on another CPU's SIMD kernels; integers must be equal
+MAX_ULP = 1
+
+
 def assert_bit_identical(new, old):
-    """Same tree, and every leaf the same dtype, shape and bytes (so -0.0 != 0.0, NaN == NaN)."""
+    """Same tree, and every leaf the same dtype and shape; integer leaves the same bytes, float
+    leaves within MAX_ULP (NaN where NaN, sign of zero kept)."""
     ln, tn = jax.tree_util.tree_flatten_with_path(new)
     lo, to = jax.tree_util.tree_flatten_with_path(old)
     assert tn == to
@@ -136,11 +143,26 @@ def assert_bit_identical(new, old):
         assert isinstance(a, np.ndarray), name
         assert a.dtype == b.dtype, (name, a.dtype, b.dtype)
         assert a.shape == b.shape, (name, a.shape, b.shape)
-        if a.tobytes() != b.tobytes():
+        if a.dtype.kind == "f" and a.tobytes() != b.tobytes():
+            assert np.array_equal(np.isnan(a), np.isnan(b)), name
+            assert np.array_equal(np.signbit(a[a == 0]), np.signbit(b[b == 0])), name
+            np.testing.assert_array_max_ulp(np.nan_to_num(a), np.nan_to_num(b), maxulp=MAX_ULP)
+        elif a.tobytes() != b.tobytes():
             bad = np.flatnonzero((a.view(np.uint8).reshape(len(a), -1)
                                   != b.view(np.uint8).reshape(len(b), -1)).any(axis=1))
             raise AssertionError(f"{name}: {len(bad)} rows differ, first {bad[:5]}: "
                                  f"{a[bad[0]]!r} vs {b[bad[0]]!r}")
+
+
+def test_the_comparison_can_fail():
+    a = {"x": np.array([1.0, 0.0, 2.0], np.float32), "i": np.array([1, 2], np.int32)}
+    assert_bit_identical(a, {"x": a["x"].copy(), "i": a["i"].copy()})
+    three_ulp = np.nextafter(np.nextafter(np.nextafter(np.float32(2.0), 3), 3), 3)
+    for bad in ({"x": np.array([1.0, 0.0, three_ulp], np.float32), "i": a["i"]},
+                {"x": np.array([1.0, -0.0, 2.0], np.float32), "i": a["i"]},
+                {"x": a["x"], "i": np.array([1, 3], np.int32)}):
+        with pytest.raises(AssertionError):
+            assert_bit_identical(bad, a)
 
 
 def _fresh(env=None, **kw) -> Scenario:
@@ -283,9 +305,10 @@ def test_mat2quat_is_mujoco():
     R = scenario_mod._rot(ang[:, 0], ang[:, 1], ang[:, 2])
     for mats in (R, R + rng.normal(0, 1e-3, R.shape), np.zeros((1, 3, 3))):
         ref = np.array([_quat_one(np.ascontiguousarray(M)) for M in mats])
-        assert scenario_mod._mat2quat(mats).tobytes() == ref.tobytes()
+        # float64 against MuJoCo's C: equal bits here; a few ulp allowed for another CPU/build
+        np.testing.assert_array_max_ulp(scenario_mod._mat2quat(mats), ref, maxulp=4)
     # and the batched rotation is the single one's, row by row
-    assert R.tobytes() == np.array([_rot_one(*a) for a in ang]).tobytes()
+    np.testing.assert_array_max_ulp(R, np.array([_rot_one(*a) for a in ang]), maxulp=4)
 
 
 # --------------------------------------------------------------------------------------------
