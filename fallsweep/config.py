@@ -86,6 +86,7 @@ from fallsweep.body.segments import SEGMENTS
 from fallsweep.errors import InputError, allowed as _allowed, check_number as _check_number
 from fallsweep.errors import fail as _fail, key_text as _key_text, num as _num, plain as _plain
 from fallsweep.errors import show as _show, suggest as _suggest
+from fallsweep.physics import stepping
 from fallsweep.space import (MAX_FALLS, MODE_INACTIVE, NORMAL_SD_MARGIN, PARAMETER_FAMILIES,
                              PARAMETERS, Param, check_value, flatten_space, parameter, spec_kind,
                              spec_support, validate_space)
@@ -175,8 +176,19 @@ SCHEMA: dict[str, Any] = {
                         "relative to the working folder)"),
     "simulation": {
         "duration_s": Field("float", 3.0, "simulated time of each fall", "s", (0.05, 30.0)),
-        "dt_s": Field("float", 5.0e-4, "integration time step (fallsweep.body.builder)", "s",
-                      (1.0e-5, 5.0e-3)),
+        "dt_s": Field("float", stepping.DT_MAX_S,
+                      "largest time step of the adaptive scheme (fallsweep.physics.stepping; "
+                      "scheme = \"fixed\": every step); adaptive: 1e-4 to 1e-3 s, fixed: "
+                      f"{stepping.FIXED_DT_RANGE_S[0]:g} to {stepping.FIXED_DT_RANGE_S[1]:g} s",
+                      "s", (stepping.FIXED_DT_RANGE_S[0], stepping.DT_MAX_RANGE_S[1])),
+        "tolerance_m": Field("float", stepping.TOLERANCE_M,
+                             "local error tolerance of the adaptive step (m, or rad at 1 m; "
+                             "fallsweep.physics.stepping, bench/convergence.py)", "m",
+                             stepping.TOLERANCE_RANGE_M),
+        "scheme": Field("choice", "adaptive",
+                        "time stepping: \"adaptive\" (per-fall step sizes under the error "
+                        "tolerance, the default) or \"fixed\" (every step dt_s: reference "
+                        "runs of the convergence study)", choices=("adaptive", "fixed")),
         "rom_set": Field("choice", "seed",
                          "range-of-motion set of seed Table 3: \"seed\" or the bracketed "
                          "\"restricted\" values (fallsweep.body.joints, decision D3)",
@@ -465,11 +477,26 @@ def _validate(raw: Mapping, source: str | None = None) -> SweepConfig:
                              f"{_NOTHING_SWEPT}")
     elif not flatten_space(raw["space"]):
         _fail("space", f"the table is empty, so nothing is swept; {_NOTHING_SWEPT}")
+    _check_step(secs["simulation"])
     space = validate_space(raw.get("space", {}), top["plan"], secs["simulation"]["rom_set"],
                            secs["simulation"]["duration_s"])
     return SweepConfig(
         **top, **{s: _SECTIONS[s](**v) for s, v in secs.items()},
         space=MappingProxyType({k: _freeze(v) for k, v in space.items()}))
+
+
+def _check_step(sim: dict) -> None:
+    """simulation.dt_s against the scheme: steps that cannot resolve the contacts are refused
+    (fallsweep.physics.stepping, docs/decisions.md T5)."""
+    dt, scheme = sim["dt_s"], sim["scheme"]
+    lo, hi = stepping.DT_MAX_RANGE_S if scheme == "adaptive" else stepping.FIXED_DT_RANGE_S
+    if not (lo <= dt <= hi):
+        why = ("the largest step of the adaptive scheme" if scheme == "adaptive" else
+               "a fixed step this long does not resolve the impacts (head peak 18 % low at "
+               "0.49 ms, bench/RESULTS.md)")
+        _fail("simulation.dt_s", f"{dt:g} s with scheme = \"{scheme}\": {why}; allowed "
+              f"{lo:g} to {hi:g} s" + ("" if scheme == "adaptive" else
+                                       ", or scheme = \"adaptive\""))
 
 
 def _freeze(spec: dict) -> Mapping:

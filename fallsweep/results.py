@@ -365,6 +365,13 @@ def results_frame(samples: pd.DataFrame, res: dict, sc) -> pd.DataFrame:
     cols["injury.hic36"] = np.asarray(res["hic36"], float)
     cols["injury.head.peak_angvel_radps"] = np.asarray(res["head_peak_w"], float)
     cols["injury.bric"] = np.asarray(res["bric"], float)
+    # the fall's steps (fallsweep.physics.stepping): accepted, rejected, accepted at the finest
+    # level above the tolerance, the largest accepted error estimate
+    if "steps_accepted" in res:
+        cols["steps.accepted"] = np.asarray(res["steps_accepted"], np.int64)
+        cols["steps.rejected"] = np.asarray(res["steps_rejected"], np.int64)
+        cols["steps.at_floor"] = np.asarray(res["steps_floor"], np.int64)
+        cols["steps.err_max_m"] = np.asarray(res["step_err_max"], float)
     # landing (first floor contact of a segment not on the floor at t = 0): head and pelvis
     # positions then, as distance from the platform edge (x beyond it) or from the start point
     t_land = np.asarray(res["landing_time"], float)

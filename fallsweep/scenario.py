@@ -36,6 +36,7 @@ from fallsweep.body.anthropometry import Subject, segment_table
 from fallsweep.body.builder import BodyModel, build_model
 from fallsweep.body.environment import Environment
 from fallsweep.body.segments import TREE_ORDER
+from fallsweep.physics import stepping
 from fallsweep.config import SweepConfig
 from fallsweep.physics import contact as contact_mod
 from fallsweep.physics import dynamics
@@ -166,12 +167,14 @@ class Scenario:
 
     @_on_host
     def __init__(self, subject: Subject, environment: Environment, dt: float, rom_set: str = "seed",
-                 locked_dofs=(), no_contact_segments=(), backend: str = "mjx"):
+                 locked_dofs=(), no_contact_segments=(), backend: str = "mjx",
+                 tolerance_m: float = stepping.TOLERANCE_M, scheme: str = "adaptive"):
         self.subject0 = subject
         self.backend = backend          # "mjx" or "native" (fallsweep.engine runs it)
         self.environment = environment
         self.model: BodyModel = build_model(subject, environment, dt=dt, rom_set=rom_set)
-        self.static = dynamics.static_of(self.model)
+        self.static = dynamics.static_of(self.model, tol=tolerance_m,
+                                         adaptive=scheme == "adaptive")
         self.params0 = dynamics.default_params(self.model, rom_set=rom_set)
         env_mask = np.ones(15)
         for seg in no_contact_segments:
@@ -367,4 +370,5 @@ def scenario_of(cfg: SweepConfig) -> Scenario:
                     cfg.simulation.dt_s, cfg.simulation.rom_set,
                     locked_dofs=cfg.simulation.locked_dofs,
                     no_contact_segments=cfg.environment.no_contact_segments,
-                    backend=cfg.backend)
+                    backend=cfg.backend, tolerance_m=cfg.simulation.tolerance_m,
+                    scheme=cfg.simulation.scheme)

@@ -33,9 +33,9 @@ from .environment import Environment
 from .joints import DOFS, N_HINGE, damping_Nms_per_rad, rom_rad
 from .segments import PARENT, TREE_ORDER
 
-#: default integration step (s).  The floor contact (K = 5e7 N/m^1.5) has a natural frequency
-#: of about 1.2 krad/s for the head at 20-30 kN; 0.5 ms keeps omega*dt ~ 0.6 (docs/decisions.md).
-DEFAULT_DT = 5.0e-4
+#: default largest integration step (s): fallsweep.physics.stepping.DT_MAX_S (2^-11 s); the
+#: adaptive scheme refines it in impacts (docs/decisions.md T1-T6).
+DEFAULT_DT = 2.0 ** -11
 
 
 _RGBA = {
@@ -87,8 +87,8 @@ def build_spec(subject: Subject, environment: Environment | None = None, *,
                dt: float = DEFAULT_DT, native_contacts: bool = False,
                rom_set: str = "seed") -> tuple[mujoco.MjSpec, pd.DataFrame]:
     env = environment or Environment()
-    if not (1e-5 <= dt <= 5e-3):
-        raise ValueError(f"dt = {dt} is out of range; allowed 1e-5 to 5e-3 s")
+    if not (1e-6 <= dt <= 5e-3):
+        raise ValueError(f"dt = {dt} is out of range; allowed 1e-6 to 5e-3 s")
     table = segment_table(subject)
     spec = mujoco.MjSpec()
     # Every angle given to the spec is in radians (joint ranges from joints.rom_rad).  MjSpec

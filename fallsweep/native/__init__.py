@@ -158,7 +158,8 @@ def load(header: str) -> ctypes.CDLL:
         lib = ctypes.CDLL(str(path))
         lib.fs_run.restype = ctypes.c_int
         lib.fs_run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
-                               ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_void_p]
+                               ctypes.c_int, ctypes.c_int, ctypes.c_long, ctypes.c_int,
+                               ctypes.c_void_p, ctypes.c_void_p]
         lib.fs_forces.restype = ctypes.c_int
         lib.fs_forces.argtypes = [ctypes.c_void_p] * 7
         lib.fs_layout.restype = ctypes.c_int

@@ -278,7 +278,7 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
   }
   for (int g = 0; g < G; g++) {
     double mask = P->env_mask[g];
-    double c_cap_env = S->damping_cap * mass[g] / S->dt;
+    double c_cap_env = S->damping_cap * mass[g] / S->friction_dt;
     double fsum[3] = {0, 0, 0}, tsum[3] = {0, 0, 0}, nsum = 0.0;
     double depth_all = 0.0;
     for (int kind = 0; kind < 4; kind++) {
@@ -369,7 +369,7 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
     }
     double vn = dot3(vrel, n);
     double m_red = mass[i] * mass[j] / (mass[i] + mass[j]);
-    double cap = S->damping_cap * m_red / S->dt;
+    double cap = S->damping_cap * m_red / S->friction_dt;
     double fn = normal_force(g, -vn, &slf);
     double ks, cs;
     normal_slopes(g, &slf, &ks, &cs);
@@ -425,10 +425,17 @@ static int cholesky_solve(double* A, double* b, int n) {
   return 0;
 }
 
+/* stepping.event_tick: the first clock tick at or after time te (a tolerance of 1e-3 tick, so
+ * that an event on a tick is on it in float32 and float64 alike) */
+static inline long event_tick(const fs_static* S, double te) {
+  double k = ceil(te / S->quantum - 1e-3);
+  return k > 1e15 ? (long)1e15 : (k < -1e15 ? (long)-1e15 : (long)k);
+}
+
 /* dynamics.applied_forces at the state of d (after mj_fwdPosition / mj_fwdVelocity): sets
  * d->qfrc_applied and d->xfrc_applied, fills K and C (nv x nv) and, when rec != NULL, the record */
 static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* m, mjData* d, float* rec,
-                           double* Km, double* Cm) {
+                           double* Km, double* Cm, long ticks) {
   const int nv = m->nv;
   double t = d->time;
   const double* q = d->qpos + 7;
@@ -439,7 +446,7 @@ static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* 
   passive_laws(S, P, q, tau, kimp);
   /* prescribed set-up motion: PD servo along a cubic ramp, released after drive_duration_s */
   double dur = P->drive_duration_s;
-  double active = t < dur ? 1.0 : 0.0;
+  double active = ticks < event_tick(S, dur) ? 1.0 : 0.0;
   double u = clip(t / dmax(dur, 1e-9), 0.0, 1.0);
   double s = u * u * (3.0 - 2.0 * u);
   double sdot = 6.0 * u * (1.0 - u) / dmax(dur, 1e-9);
@@ -466,7 +473,8 @@ static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* 
   }
   /* push: force at a point of one segment during [t0, t0 + duration) */
   {
-    double on = (t >= P->push_t0_s && t < P->push_t0_s + P->push_duration_s) ? 1.0 : 0.0;
+    double on = (ticks >= event_tick(S, P->push_t0_s)
+                 && ticks < event_tick(S, P->push_t0_s + P->push_duration_s)) ? 1.0 : 0.0;
     int pb = S->body_ids[(int)P->push_segment];
     const double* xp = d->xpos + 3 * pb;
     const double* xm = d->xmat + 9 * pb;
@@ -482,6 +490,7 @@ static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* 
   if (rec) {
     const double* root = d->subtree_com + 3;
     rec[R_T] = (float)t;
+    rec[R_TICKS] = (float)ticks;
     for (int g = 0; g < G; g++) {
       int b = S->body_ids[g];
       const double* cv = d->cvel + 6 * b;
@@ -531,34 +540,90 @@ static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* 
   }
 }
 
-/* one step of dynamics.mjx_step; writes the record of the pre-step state when rec != NULL */
-static void lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjData* d, float* rec) {
+/* one accepted step of dynamics.step_data + stepping (the adaptive clock); writes the record of
+ * the pre-step state when rec != NULL.  cs: the lane's clock (native.CLOCK_FIELDS).  Returns 0
+ * when the lane is already at end_ticks (nothing done, the record's ticks set to -1). */
+static int lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjData* d, float* rec,
+                     double* cs, long end_ticks) {
   const int nv = m->nv;
-  const double dt = S->dt;
-  double Km[NVMAX * NVMAX], Cm[NVMAX * NVMAX], M[NVMAX * NVMAX], rhs[NVMAX];
+  long ticks = (long)cs[CS_TICKS];
+  if (ticks >= end_ticks) {
+    if (rec) rec[R_TICKS] = -1.0f;
+    return 0;
+  }
+  double Km[NVMAX * NVMAX], Cm[NVMAX * NVMAX], M0[NVMAX * NVMAX], M[NVMAX * NVMAX], a[NVMAX];
   mj_fwdPosition(m, d);
   mj_fwdVelocity(m, d);
-  applied_forces(S, P, m, d, rec, Km, Cm);
+  applied_forces(S, P, m, d, rec, Km, Cm, ticks);
   mj_fwdActuation(m, d);
   mj_fwdAcceleration(m, d);
-  mj_fullM(m, d, M);
-  for (int i = 0; i < nv; i++) {
-    M[i * nv + i] += dt * m->dof_damping[i];
-    double kv = 0.0;
-    for (int j = 0; j < nv; j++) {
-      M[i * nv + j] += dt * Cm[i * nv + j] + dt * dt * Km[i * nv + j];
-      kv += Km[i * nv + j] * d->qvel[j];
+  mj_fullM(m, d, M0);
+  /* stepping.step_ticks: at most to the end and to the next switching event */
+  long room = end_ticks - ticks;
+  double ev[3] = {P->push_t0_s, P->push_t0_s + P->push_duration_s, P->drive_duration_s};
+  int at_event = 0;   /* a step that starts at a switching event: no estimate across the jump */
+  for (int e = 0; e < 3; e++) {
+    long k = event_tick(S, ev[e]);
+    if (k > ticks && k - ticks < room) room = k - ticks;
+    if (k == ticks) at_event = 1;
+  }
+  const double th = S->theta;
+  double h = 0.0, err = 0.0;
+  long nt = 0;
+  for (;;) {
+    int level = (int)cs[CS_LEVEL];
+    nt = 1L << (S->levels - level);
+    if (nt > room) nt = room;
+    h = (double)nt * S->quantum;
+    for (int i = 0; i < nv; i++) {
+      double kv = 0.0;
+      for (int j = 0; j < nv; j++) {
+        M[i * nv + j] = M0[i * nv + j] + th * h * Cm[i * nv + j] + th * th * h * h * Km[i * nv + j];
+        kv += Km[i * nv + j] * d->qvel[j];
+      }
+      M[i * nv + i] += th * h * m->dof_damping[i];
+      a[i] = d->qfrc_smooth[i] - th * h * kv;
     }
-    rhs[i] = d->qfrc_smooth[i] - dt * kv;
+    if (cholesky_solve(M, a, nv) != 0)
+      for (int i = 0; i < nv; i++) a[i] = NAN;
+    /* stepping.local_error: Zienkiewicz & Xie (1991) for the average-acceleration rule */
+    err = 0.0;
+    if (cs[CS_HAVE] > 0.0 && !at_event) {
+      double dmx = 0.0;
+      for (int i = 0; i < nv; i++) dmx = dmax(dmx, fabs(a[i] - cs[CS_A + i]));
+      err = h * h / 12.0 * dmx * (2.0 * h / (h + cs[CS_HPREV]));
+      if (!(err == err)) err = INFINITY;
+    }
+    /* stepping.control */
+    if (S->adaptive && level < S->levels && err > S->tol) {
+      double r = cbrt(err / S->tol) / S->safety;
+      int up = (int)ceil(log2(r));
+      if (up < 1) up = 1;
+      if (up > S->levels - level) up = S->levels - level;
+      cs[CS_LEVEL] = level + up;
+      cs[CS_NREJ] += 1.0;
+      continue;
+    }
+    if (S->adaptive && level > 0 && err <= S->tol * S->coarsen) cs[CS_LEVEL] = level - 1;
+    if (S->adaptive && err > S->tol) cs[CS_NFLOOR] += 1.0;
+    break;
   }
-  if (cholesky_solve(M, rhs, nv) != 0)
-    for (int i = 0; i < nv; i++) rhs[i] = NAN;
+  double vth[NVMAX];
   for (int i = 0; i < nv; i++) {
-    d->qacc[i] = rhs[i];
-    d->qvel[i] = d->qvel[i] + dt * rhs[i];
+    d->qacc[i] = a[i];
+    vth[i] = d->qvel[i] + th * h * a[i];
+    d->qvel[i] = d->qvel[i] + h * a[i];
+    cs[CS_A + i] = a[i];
   }
-  mj_integratePos(m, d->qpos, d->qvel, dt);
-  d->time += dt;
+  mj_integratePos(m, d->qpos, vth, h);
+  ticks += nt;
+  cs[CS_TICKS] = (double)ticks;
+  cs[CS_HAVE] = 1.0;
+  cs[CS_HPREV] = h;
+  cs[CS_NACC] += 1.0;
+  cs[CS_ERRMAX] = dmax(cs[CS_ERRMAX], err);
+  d->time = (double)ticks * S->quantum;
+  return 1;
 }
 
 /* Forces of one lane at its current state, without stepping (tests): qfrc_applied and
@@ -567,7 +632,7 @@ int fs_forces(const fs_static* S, const fs_lane* P, const mjModel* m, mjData* d,
               float* rec) {
   mj_fwdPosition(m, d);
   mj_fwdVelocity(m, d);
-  applied_forces(S, P, m, d, rec, Km, Cm);
+  applied_forces(S, P, m, d, rec, Km, Cm, (long)floor(d->time / S->quantum + 0.5));
   return 0;
 }
 
@@ -579,7 +644,9 @@ typedef struct {
   const mjModel* const* models;
   mjData* const* datas;
   int nlane, nstep;
+  long end_ticks;
   float* rec;
+  double* clock;
   int next;
   pthread_mutex_t lock;
 } job_t;
@@ -593,17 +660,19 @@ static void* worker(void* arg) {
     if (lane >= J->nlane) break;
     for (int s = 0; s < J->nstep; s++) {
       float* rec = J->rec ? J->rec + ((size_t)lane * J->nstep + s) * R_SIZE : NULL;
-      lane_step(J->S, J->P + lane, J->models[lane], J->datas[lane], rec);
+      lane_step(J->S, J->P + lane, J->models[lane], J->datas[lane], rec,
+                J->clock + (size_t)lane * CS_SIZE, J->end_ticks);
     }
   }
   return NULL;
 }
 
-/* Advance every lane by nstep steps; rec (nlane x nstep x R_SIZE floats) or NULL. */
+/* Advance every lane by nstep accepted steps, none past end_ticks; rec (nlane x nstep x R_SIZE
+ * floats) or NULL; clock (nlane x CS_SIZE doubles): the lanes' clocks, updated. */
 int fs_run(const fs_static* S, const fs_lane* lanes, const mjModel* const* models, mjData* const* datas,
-           int nlane, int nstep, int nthread, float* rec) {
+           int nlane, int nstep, long end_ticks, int nthread, float* rec, double* clock) {
   if (S->nv > NVMAX || S->npair > NPMAX || S->n_plat_dirs > NDIRMAX || S->n_rail_dirs > NDIRMAX) return -1;
-  job_t J = {S, lanes, models, datas, nlane, nstep, rec, 0};
+  job_t J = {S, lanes, models, datas, nlane, nstep, end_ticks, rec, clock, 0};
   pthread_mutex_init(&J.lock, NULL);
   if (nthread > nlane) nthread = nlane;
   if (nthread <= 1) {

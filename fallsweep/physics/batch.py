@@ -22,6 +22,7 @@ from mujoco import mjx
 
 from fallsweep.physics import exported
 from fallsweep.physics import reductions as red
+from fallsweep.physics import stepping
 from fallsweep.physics.dynamics import Controls, PhysicsParams, Static, mjx_step
 
 
@@ -82,34 +83,43 @@ def initial_data(static: Static, mx: mjx.Model, inp: FallInputs) -> mjx.Data:
 
 
 class State(NamedTuple):
-    """What one fall carries from step to step: MJX data, the reductions, and the last step's
-    sample (so a replay can read the trajectory off the very program the sweep runs)."""
+    """What one fall carries from step to step: MJX data, its clock (stepping.Clock), the
+    reductions, and the last accepted step's sample (so a replay can read the trajectory off the
+    very program the sweep runs)."""
 
     d: mjx.Data
+    clock: stepping.Clock
     c: red.Carry
     last: TrajectorySample
 
 
-def _stepper(static: Static, mx: mjx.Model, inp: FallInputs, head: int):
-    """The per-step function (State -> State, TrajectorySample) of one fall."""
-    dt = mx.opt.timestep
-    n15, n36 = red.hic_windows(float(static.dt))
+def end_ticks(static: Static, n_steps) -> jax.Array:
+    """The clock at the end of a fall of ``n_steps`` largest steps (duration / dt_max)."""
+    return jnp.asarray(n_steps, jnp.int32) * (2 ** static.n_levels)
+
+
+def _stepper(static: Static, mx: mjx.Model, inp: FallInputs, head: int, end):
+    """The per-attempt function (State -> State, TrajectorySample, accepted) of one fall: one
+    attempted step on its clock; a rejected attempt or a fall at its end leaves the state."""
+    grid = red.grid_of(static)
     b = jnp.asarray(static.body_ids)
     pelvis = 0   # lower_torso is the root segment, first in TREE_ORDER
 
     def one(state: State):
         d, c = state.d, state.c
-        qpos_t, qvel_t = d.qpos, d.qvel
-        d, out = mjx_step(static, mx, d, inp.params, inp.ctrl)
-        t = d.time - dt
+        qpos_t, qvel_t, ticks = d.qpos, d.qvel, state.clock.ticks
+        d, out, accept, clock = mjx_step(static, mx, d, inp.params, inp.ctrl, state.clock, end)
+        t = ticks.astype(d.qpos.dtype) * static.quantum
         com_vel, ang_vel = red.segment_velocities(d.cvel[b], d.xipos[b], d.subtree_com[1])
         head_xmat = d.xmat[b[head]].reshape(3, 3)
-        c = red.update(c, t, dt, head, pelvis, out.env_force_N, out.env_depth_m,
-                       out.floor_depth_m, d.xipos[b], com_vel, ang_vel, head_xmat, n15, n36)
+        c2 = red.update(c, ticks, head, pelvis, out.env_force_N, out.env_depth_m,
+                        out.floor_depth_m, d.xipos[b], com_vel, ang_vel, head_xmat, grid)
         sample = TrajectorySample(t, qpos_t, qvel_t, d.xipos[b], com_vel, ang_vel, head_xmat,
                                   out.env_force_N, out.env_depth_m, out.self_force_N,
                                   out.floor_depth_m)
-        return State(d, c, sample), sample
+        keep = lambda new, old: jax.tree_util.tree_map(
+            lambda a, b_: jnp.where(accept, a, b_), new, old)
+        return State(d, clock, keep(c2, c), keep(sample, state.last)), sample, accept
 
     return one
 
@@ -118,8 +128,9 @@ def start(static: Static, mx: mjx.Model, inp: FallInputs, head: int) -> State:
     """The state of one fall at t = 0 (``last`` holds zeros of a sample's shape)."""
     mx = with_body(mx, inp.body)
     d0 = initial_data(static, mx, inp)
-    c0 = red.init(red.hic_windows(float(static.dt))[1])
-    return State(d0, c0, empty_sample(static, d0))
+    c0 = red.init(red.grid_of(static).n36)
+    clock = stepping.start_clock(d0.qvel.shape[0], static.n_levels, d0.qvel.dtype)
+    return State(d0, clock, c0, empty_sample(static, d0))
 
 
 def empty_sample(static: Static, d: mjx.Data) -> TrajectorySample:
@@ -130,12 +141,33 @@ def empty_sample(static: Static, d: mjx.Data) -> TrajectorySample:
                             z(3, 3), z(G), z(G), z(G), z(G))
 
 
-def advance(static: Static, mx: mjx.Model, inp: FallInputs, state: State, k, head: int) -> State:
-    """``k`` steps of one fall (k traced: one compiled program for any number of steps, so
-    advancing 10 steps 500 times is bit-for-bit advancing 5,000 steps once)."""
+def advance(static: Static, mx: mjx.Model, inp: FallInputs, state: State, k, n_steps,
+            head: int, until=None) -> State:
+    """Up to ``k`` attempted steps of one fall, stopping at the end of a fall of ``n_steps``
+    largest steps or once its clock reaches ``until`` ticks (all traced: one compiled program
+    for any budget, duration and stop; advancing 10 attempts 500 times is bit for bit
+    advancing 5,000 once, and ``until`` never cuts a step, so it does not change the physics).
+    Under ``vmap`` the loop runs until every fall of the chunk has stopped."""
     mx = with_body(mx, inp.body)
-    one = _stepper(static, mx, inp, head)
-    return jax.lax.fori_loop(0, k, lambda i, s: one(s)[0], state)
+    end = end_ticks(static, n_steps)
+    stop = end if until is None else jnp.minimum(end, jnp.asarray(until, jnp.int32))
+    one = _stepper(static, mx, inp, head, end)
+
+    def cond(x):
+        i, s = x
+        return (i < k) & (s.clock.ticks < stop)
+
+    def body(x):
+        i, s = x
+        return i + 1, one(s)[0]
+    return jax.lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), state))[1]
+
+
+def attempt_budget(n_steps: int) -> int:
+    """Attempts that always finish a fall of ``n_steps`` largest steps: at most 2^LEVELS
+    accepted steps per largest step, three cut steps per event, at most one rejection per
+    accepted step plus LEVELS (rejections raise the level, accepted steps lower it by one)."""
+    return 2 * ((2 ** stepping.LEVELS) * int(n_steps) + 16) + stepping.LEVELS
 
 
 def finish(static: Static, state: State, torso: int) -> dict:
@@ -144,23 +176,32 @@ def finish(static: Static, state: State, torso: int) -> dict:
     res = red.finalize(state.c, d.time, d.qpos, d.xipos[b], d.xmat[b[torso]].reshape(3, 3),
                        state.last.env_depth_m)
     res["time_end"] = d.time
+    res.update(clock_results(state.clock))
     return res
+
+
+def clock_results(clock: stepping.Clock) -> dict:
+    """The step statistics of a fall (columns steps.*)."""
+    return dict(steps_accepted=clock.n_accepted, steps_rejected=clock.n_rejected,
+                steps_floor=clock.n_floor, step_err_max=clock.err_max)
 
 
 def rollout(static: Static, mx: mjx.Model, inp: FallInputs, n_steps: int, record_every: int,
             head: int, torso: int):
-    """One fall.  Returns (results dict, trajectory sampled every ``record_every`` steps or
-    None); the steps after the last full record block are simulated, not recorded."""
+    """One fall.  Returns (results dict, trajectory or None): with ``record_every`` the
+    trajectory holds, for every ``record_every`` largest steps of time, the last accepted step
+    at that time (its sample: pre-step state); the fall is stepped exactly as without it."""
     state = start(static, mx, inp, head)
+    budget = attempt_budget(n_steps)
     if not record_every:
-        return finish(static, advance(static, mx, inp, state, n_steps, head), torso), None
-    one = _stepper(static, with_body(mx, inp.body), inp, head)
+        return finish(static, advance(static, mx, inp, state, budget, n_steps, head), torso), None
+    per = record_every * 2 ** static.n_levels
 
-    def block(s, _):
-        s, samples = jax.lax.scan(lambda s, x: one(s), s, None, length=record_every)
-        return s, jax.tree_util.tree_map(lambda a: a[0], samples)
-    state, traj = jax.lax.scan(block, state, None, length=n_steps // record_every)
-    state = advance(static, mx, inp, state, n_steps % record_every, head)
+    def block(s, j):
+        s = advance(static, mx, inp, s, budget, n_steps, head, until=(j + 1) * per)
+        return s, s.last
+    state, traj = jax.lax.scan(block, state, jnp.arange(n_steps // record_every, dtype=jnp.int32))
+    state = advance(static, mx, inp, state, budget, n_steps, head)
     return finish(static, state, torso), traj
 
 
@@ -169,10 +210,12 @@ def start_batch(mx: mjx.Model, inputs: FallInputs, *, static: Static, head: int)
     return jax.vmap(lambda inp: start(static, mx, inp, head))(inputs)
 
 
-def advance_batch(mx: mjx.Model, inputs: FallInputs, state: State, k, *, static: Static,
-                  head: int) -> State:
-    """``k`` more steps of every fall of a chunk; the advance program's body."""
-    return jax.vmap(lambda inp, s: advance(static, mx, inp, s, k, head))(inputs, state)
+def advance_batch(mx: mjx.Model, inputs: FallInputs, state: State, k, n_steps, until, *,
+                  static: Static, head: int) -> State:
+    """Up to ``k`` more attempts of every fall of a chunk (to its end, or to ``until``
+    ticks); the advance program's body."""
+    return jax.vmap(lambda inp, s: advance(static, mx, inp, s, k, n_steps, head, until))(
+        inputs, state)
 
 
 def finish_batch(state: State, *, static: Static, torso: int) -> dict:
@@ -187,11 +230,12 @@ def chunk_start(static: Static, mx: mjx.Model, inputs: FallInputs, head: int) ->
 
 
 def chunk_advance(static: Static, mx: mjx.Model, inputs: FallInputs, state: State, k,
-                  head: int) -> State:
-    """``k`` (an int32 array) more steps of every fall of a chunk: the sweep's one compiled
-    physics program, exported; ``state`` is donated."""
+                  n_steps, until, head: int) -> State:
+    """Up to ``k`` more attempts of every fall of a chunk of ``n_steps`` (int32 arrays, with
+    ``until`` in ticks): the sweep's one compiled physics program, exported; ``state`` is
+    donated."""
     return exported.call("advance", advance_batch, {"static": static, "head": head},
-                         (mx, inputs, state, k), donate=(2,))
+                         (mx, inputs, state, k, n_steps, until), donate=(2,))
 
 
 def chunk_finish(static: Static, state: State, torso: int) -> dict:
@@ -200,20 +244,24 @@ def chunk_finish(static: Static, state: State, torso: int) -> dict:
 
 def rollouts(static: Static, mx: mjx.Model, inputs: FallInputs, n_steps: int, head: int,
              torso: int) -> dict:
-    """A chunk of falls: ``inputs`` leaves have a leading batch axis; reductions only.
+    """A chunk of falls of ``n_steps`` largest steps of time: ``inputs`` leaves have a leading
+    batch axis; reductions only.
 
-    Three compiled programs (start, advance, finish); the number of steps is an argument of
+    Three compiled programs (start, advance, finish); the duration is an argument of
     ``chunk_advance``, not part of its shape, so every duration runs the same program."""
     state = chunk_start(static, mx, inputs, head)
-    state = advance_chunk(static, mx, inputs, state, n_steps, head)
+    state = advance_chunk(static, mx, inputs, state, attempt_budget(n_steps), n_steps, head)
     return chunk_finish(static, state, torso)
 
 
 def advance_chunk(static: Static, mx: mjx.Model, inputs: FallInputs, state: State, k: int,
-                  head: int) -> State:
-    """``k`` more steps of a chunk through ``chunk_advance``, the program sweeps, the inverse
-    search and replays share (state donated)."""
-    return chunk_advance(static, mx, inputs, state, jnp.int32(k), head)
+                  n_steps: int, head: int, until: int | None = None) -> State:
+    """Up to ``k`` more attempts of a chunk through ``chunk_advance`` (to the end of a fall of
+    ``n_steps``, or to ``until`` ticks), the program sweeps, the inverse search and replays
+    share (state donated)."""
+    end = int(n_steps) * 2 ** static.n_levels
+    return chunk_advance(static, mx, inputs, state, jnp.int32(k), jnp.int32(n_steps),
+                         jnp.int32(end if until is None else min(int(until), end)), head)
 
 
 def lower_rollouts(static: Static, mx: mjx.Model, inputs: FallInputs, head: int):
@@ -221,8 +269,9 @@ def lower_rollouts(static: Static, mx: mjx.Model, inputs: FallInputs, head: int)
     exported program the chunks run, under ``jax.jit`` with the state donated."""
     state = exported.out_shapes("start", start_batch, {"static": static, "head": head},
                                 (mx, inputs))
+    one = jnp.int32(1)
     return exported.lower("advance", advance_batch, {"static": static, "head": head},
-                          (mx, inputs, state, jnp.int32(1)), donate=(2,))
+                          (mx, inputs, state, one, one, one), donate=(2,))
 
 
 def _cache_size() -> int:

@@ -43,6 +43,7 @@ from fallsweep.body.contacts import ENVIRONMENT_CONTACT, SELF_CONTACT, ContactLa
 from fallsweep.body.environment import SceneParams
 from fallsweep.physics import contact as contact_mod
 from fallsweep.physics import passive
+from fallsweep.physics import stepping
 
 N_HINGE = 26
 
@@ -86,8 +87,21 @@ class Static(NamedTuple):
     body_ids: tuple
     pairs: tuple
     nbody: int
-    dt: float
+    dt: float            #: the largest step (s); fixed stepping: every step
     dof_mask: tuple      #: (15, nv) 1 where a DoF moves the segment's body
+    tol: float = stepping.TOLERANCE_M   #: local error tolerance (m, rad at 1 m)
+    adaptive: bool = True               #: False: every step is ``dt`` (references)
+    theta: float = stepping.THETA       #: of the linearly implicit step
+    levels: int = stepping.LEVELS       #: step levels below ``dt`` (adaptive)
+
+    @property
+    def n_levels(self) -> int:
+        return self.levels if self.adaptive else 0
+
+    @property
+    def quantum(self) -> float:
+        """Seconds per clock tick."""
+        return stepping.quantum(self.dt, self.n_levels)
 
 
 def canonical(tree):
@@ -141,7 +155,8 @@ def default_params(model, env_law: ContactLaw = ENVIRONMENT_CONTACT,
         drive_kp=f(kp), drive_kd=f(kd), pair_offset_m=f(overlap), env_mask=f(np.ones(15)))
 
 
-def static_of(model) -> Static:
+def static_of(model, tol: float = stepping.TOLERANCE_M, adaptive: bool = True,
+              theta: float = stepping.THETA) -> Static:
     m = model.mj_model
     mask = np.zeros((len(model.body_ids), m.nv))
     for g, b in enumerate(model.body_ids):
@@ -152,7 +167,8 @@ def static_of(model) -> Static:
         mask[g] = [1.0 if int(m.dof_bodyid[j]) in chain else 0.0 for j in range(m.nv)]
     return Static(tuple(int(i) for i in model.geom_ids), tuple(int(i) for i in model.body_ids),
                   tuple(tuple(int(x) for x in p) for p in model.pairs), int(m.nbody),
-                  float(model.dt), tuple(tuple(r) for r in mask))
+                  float(model.dt), tuple(tuple(r) for r in mask), float(tol), bool(adaptive),
+                  float(theta), stepping.LEVELS)
 
 
 def _contact_jacobians(static: Static, cdof, c_root, point, normal, n_env_kinds: int):
@@ -173,19 +189,25 @@ def _contact_jacobians(static: Static, cdof, c_root, point, normal, n_env_kinds:
 
 def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpos, qvel,
                    geom_xpos, geom_xmat, geom_size, body_mass, xpos, xmat, xipos, cvel,
-                   subtree_com, cdof, dt):
+                   subtree_com, cdof, ticks=None):
     """Generalized forces (nv,), body wrenches (nbody, 6), the contact output, and the stiffness
     and damping matrices (nv, nv) the step integrates implicitly (hard stops, servos and the
     contact normal forces, linearised at this state).
 
-    Arrays are the full MuJoCo arrays (all geoms / bodies); the segment rows are picked here."""
+    Arrays are the full MuJoCo arrays (all geoms / bodies); the segment rows are picked here.
+    ``ticks``: the clock (fallsweep.physics.stepping) at ``t``; the switches of the push and
+    of the set-up drive act on ticks (stepping.event_tick), so they fall on step boundaries;
+    None: ``round(t / quantum)``."""
+    qt = static.quantum
+    if ticks is None:
+        ticks = jnp.round(jnp.asarray(t) / qt).astype(jnp.int32)
     g = jnp.asarray(static.geom_ids)
     b = jnp.asarray(static.body_ids)
     q, qd = qpos[7:], qvel[6:]
     tau = passive.elastic_torque(q, params.law)
     k_imp = passive.stop_stiffness(q, params.law)
     # prescribed set-up motion: PD servo along a cubic ramp, released after drive_duration_s
-    active = (t < ctrl.drive_duration_s).astype(q.dtype)
+    active = (ticks < stepping.event_tick(ctrl.drive_duration_s, qt)).astype(q.dtype)
     u = jnp.clip(t / jnp.maximum(ctrl.drive_duration_s, 1e-9), 0.0, 1.0)
     s = u * u * (3.0 - 2.0 * u)
     sdot = 6.0 * u * (1.0 - u) / jnp.maximum(ctrl.drive_duration_s, 1e-9)
@@ -201,12 +223,14 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
 
     out = contact_mod.evaluate(
         geom_xpos[g], geom_xmat[g].reshape(-1, 3, 3), geom_size[g], body_mass[b], xipos[b], cvel[b],
-        subtree_com[1], params.scene, params.env_law, params.self_law, jnp.asarray(static.pairs), dt,
+        subtree_com[1], params.scene, params.env_law, params.self_law, jnp.asarray(static.pairs),
+        stepping.FRICTION_DT_S,
         params.pair_offset_m, params.env_mask)
     xfrc = jnp.zeros((static.nbody, 6), out.xfrc.dtype).at[b].set(out.xfrc)
 
     # push: force at a point of one segment during [t0, t0 + duration)
-    on = ((t >= ctrl.push_t0_s) & (t < ctrl.push_t0_s + ctrl.push_duration_s)).astype(q.dtype)
+    on = ((ticks >= stepping.event_tick(ctrl.push_t0_s, qt))
+          & (ticks < stepping.event_tick(ctrl.push_t0_s + ctrl.push_duration_s, qt))).astype(q.dtype)
     pb = b[ctrl.push_segment]
     point = xpos[pb] + xmat[pb].reshape(3, 3) @ ctrl.push_point_m
     f = on * ctrl.push_force_N
@@ -219,19 +243,44 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
     return qfrc, xfrc, out, K, C
 
 
-def mjx_step(static: Static, m: mjx.Model, d: mjx.Data, params: PhysicsParams, ctrl: Controls):
-    """Advance one MJX step with the seed's laws; returns (data, contact output of this step)."""
+def event_ticks(static: Static, ctrl: Controls):
+    """(3,) int32 clock ticks of the switching events: push on, push off, drive released."""
+    qt = static.quantum
+    return jnp.stack([stepping.event_tick(ctrl.push_t0_s, qt),
+                      stepping.event_tick(ctrl.push_t0_s + ctrl.push_duration_s, qt),
+                      stepping.event_tick(ctrl.drive_duration_s, qt)])
+
+
+def mjx_step(static: Static, m: mjx.Model, d: mjx.Data, params: PhysicsParams, ctrl: Controls,
+             clock: stepping.Clock, end_ticks):
+    """One attempted step of MJX with the seed's laws on the fall's clock (stepping).
+
+    Forces at (q_n, v_n, t_n); the linearly implicit theta step of the module docstring with
+    h = the clock's step (cut at the end and at events); the controller accepts or rejects.
+    Returns (data after the step, or ``d`` unchanged where rejected or already at the end; the
+    contact output at t_n; accepted; the new clock)."""
+    d0 = d
     d = mjx.fwd_position(m, d)
     d = mjx.fwd_velocity(m, d)
     qfrc, xfrc, out, K, C = applied_forces(
         static, params, ctrl, d.time, d.qpos, d.qvel, d.geom_xpos, d.geom_xmat, m.geom_size,
-        m.body_mass, d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.cdof, m.opt.timestep)
+        m.body_mass, d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.cdof, clock.ticks)
     d = d.replace(qfrc_applied=qfrc, xfrc_applied=xfrc)
     d = mjx.fwd_acceleration(m, d)
-    dt = m.opt.timestep
-    M = mjx.full_m(m, d) + jnp.diag(dt * m.dof_damping) + dt * C + dt * dt * K
-    rhs = d.qfrc_smooth - dt * (K @ d.qvel)
+    nt, at_event = stepping.step_ticks(clock, end_ticks, event_ticks(static, ctrl), static.n_levels)
+    h = nt.astype(d.qvel.dtype) * static.quantum
+    th = static.theta
+    M = mjx.full_m(m, d) + jnp.diag(th * h * m.dof_damping) + th * h * C + (th * h) ** 2 * K
+    rhs = d.qfrc_smooth - th * h * (K @ d.qvel)
     qacc = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M), rhs)
+    err = stepping.local_error(clock, qacc, h, at_event)
+    accept, level = stepping.control(clock, err, static.tol, static.n_levels, static.adaptive)
+    accept = accept & (nt > 0)
+    level = jnp.where(nt > 0, level, clock.level)
+    mh = m.replace(opt=m.opt.replace(timestep=h))
     d = d.replace(qacc=qacc)
-    d = _advance(m, d, d.act_dot, qacc)
-    return d, out
+    d = _advance(mh, d, d.act_dot, qacc, d.qvel + th * h * qacc)
+    new_clock = stepping.advance_clock(clock, accept, level, nt, h, qacc, err, static.tol)
+    d = d.replace(time=(new_clock.ticks.astype(d.qvel.dtype) * static.quantum))
+    d = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), d, d0)
+    return d, out, accept, new_clock

@@ -17,10 +17,20 @@ Per fall (G = 15 segments, in fallsweep.body.segments.TREE_ORDER):
   from the last step's contact depths, which the callers pass to :func:`finalize`: the scan
   carry is not changed by it).
 
+Variable steps (fallsweep.physics.stepping): every quantity is folded per accepted step, with
+the step's own time (the fall's clock, integer ticks); nothing assumes a constant step.
+
 HIC (Versace 1971 / FMVSS 208 form, reference file validation-data.md section 5):
 HIC = max over t1 < t2, t2 - t1 <= W, of (t2 - t1) [ (1/(t2 - t1)) int_t1^t2 a dt ]^2.5, a in g.
-It is computed exactly on the step grid: a ring buffer holds the running integral of a at the
-last W/dt steps, and every window ending at the current step is evaluated.
+The head acceleration is the mean over each step actually taken (velocity difference over the
+step's length), so its running integral I(t) is exact and piecewise linear on the real time
+axis.  I is sampled on a fixed grid (stepping.hic_grid_ticks: dt_max / 4, 122 us at the
+default step, wherever the steps fall; a step crossing several grid points gives each its
+exact value) and a ring buffer holds it at the last 36 ms of grid points; every window between
+two grid points, up to 15 ms / 36 ms, is evaluated as each grid point is reached - HIC of the
+exact integral, window end points on the grid, as for test data sampled at that rate.  The
+carry stays O(1) in the number of steps (tests/test_reductions.py: a half-sine pulse on random
+steps against its closed form).
 
 BrIC (Takhounts et al. 2013): sqrt((wx/66.25)^2 + (wy/56.45)^2 + (wz/42.87)^2), w the peak
 absolute head angular velocity components (rad/s) about the head's anatomical axes (x anterior,
@@ -33,6 +43,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from fallsweep.physics.status import STATUS  # noqa: F401  (the status codes set here)
 
@@ -54,8 +65,10 @@ class Carry(NamedTuple):
     touching0: jax.Array         # (G,) bool, in contact at t = 0
     head_vel_prev: jax.Array     # (3,)
     head_peak_acc_g: jax.Array
-    hic_ring: jax.Array          # (W36,) running integral of a (g s) at the last W36 steps
-    hic_int: jax.Array           # running integral of a (g s)
+    hic_ring: jax.Array          # (W36,) running integral of a (g s) at the last W36 grid points
+    hic_int: jax.Array           # running integral of a (g s) at the last sample
+    hic_k: jax.Array             # int32: the next grid point to reach
+    ticks_prev: jax.Array        # int32: clock of the last sample
     hic15: jax.Array
     hic36: jax.Array
     head_peak_w: jax.Array       # peak |w|
@@ -69,9 +82,25 @@ class Carry(NamedTuple):
     step: jax.Array
 
 
-def hic_windows(dt: float) -> tuple[int, int]:
-    """Number of steps in the 15 ms and 36 ms windows."""
-    return max(int(round(0.015 / dt)), 1), max(int(round(0.036 / dt)), 1)
+class Grid(NamedTuple):
+    """The HIC sampling grid of a static configuration (hashable)."""
+
+    quantum: float    #: seconds per clock tick
+    ticks: int        #: ticks between grid points
+    n15: int          #: grid intervals in the longest 15 ms window
+    n36: int          #: ... and 36 ms window
+    per_step: int     #: most grid points one step can cross
+
+
+def grid_of(static) -> Grid:
+    """The HIC grid of a dynamics.Static (stepping.hic_grid_ticks, hic_ring_size)."""
+    from fallsweep.physics import stepping
+    levels = static.n_levels
+    gt = stepping.hic_grid_ticks(levels) if levels else 1
+    dt_grid = gt * static.quantum
+    n15 = max(1, int(np.floor(0.015 / dt_grid + 1e-9)))
+    n36 = max(1, int(np.floor(0.036 / dt_grid + 1e-9)))
+    return Grid(float(static.quantum), int(gt), n15, n36, max(1, (2 ** levels) // gt))
 
 
 def init(n36: int, dtype=jnp.float32) -> Carry:
@@ -80,7 +109,8 @@ def init(n36: int, dtype=jnp.float32) -> Carry:
     return Carry(
         peak_force=z(G), peak_time=z(G), first_contact=jnp.full((G,), jnp.inf, dtype),
         contact_speed=z(G), touching0=jnp.zeros((G,), bool), head_vel_prev=z(3),
-        head_peak_acc_g=z(), hic_ring=z(n36), hic_int=z(), hic15=z(), hic36=z(),
+        head_peak_acc_g=z(), hic_ring=z(n36), hic_int=z(), hic_k=jnp.ones((), jnp.int32),
+        ticks_prev=jnp.zeros((), jnp.int32), hic15=z(), hic36=z(),
         head_peak_w=z(), head_peak_w_axes=z(3), last_moving=z(), max_depth=z(), max_speed=z(),
         floor0=jnp.zeros((G,), bool), landing_time=jnp.asarray(jnp.inf, dtype),
         landing_pos=z(2, 3), step=jnp.zeros((), jnp.int32))
@@ -92,10 +122,37 @@ def segment_velocities(cvel, xipos, subtree_com_root):
     return v + jnp.cross(w, xipos - subtree_com_root), w
 
 
-def update(c: Carry, t, dt, head: int, pelvis: int, env_force, env_depth, floor_depth, com_pos,
-           com_vel, ang_vel, head_xmat, n15: int, n36: int) -> Carry:
-    """Fold one step into the carry.  env_force/depth, floor_depth (G,), com_pos/vel, ang_vel
-    (G, 3) at time t."""
+def hic_fold(ring, hic_int, hic_k, hic15, hic36, a_g, ticks_prev, ticks, grid: Grid):
+    """Fold a step [ticks_prev, ticks] of constant head acceleration ``a_g`` (g) into the HIC
+    ring: each grid point it reaches gets the exact integral and closes every window ending
+    there.  Returns (ring, integral at ticks, next grid point, hic15, hic36)."""
+    dtype = ring.dtype
+    q = grid.quantum
+    n36 = ring.shape[0]
+    j = jnp.arange(n36, 0, -1)                   # ring[i] is the grid point (n36 - i) back
+    width = (j * grid.ticks).astype(dtype) * q
+    for m in range(grid.per_step):
+        k = hic_k + m
+        tk = k * grid.ticks
+        ok = (tk <= ticks) & (tk > ticks_prev)
+        I_k = hic_int + a_g * ((tk - ticks_prev).astype(dtype) * q)
+        valid = (k - j) >= 0
+        avg = jnp.maximum(I_k - ring, 0.0) / width
+        hic = jnp.where(valid, width * avg ** 2.5, 0.0)
+        hic36 = jnp.where(ok, jnp.maximum(hic36, jnp.max(hic)), hic36)
+        hic15 = jnp.where(ok, jnp.maximum(hic15, jnp.max(jnp.where(j <= grid.n15, hic, 0.0))),
+                          hic15)
+        ring = jnp.where(ok, jnp.concatenate([ring[1:], I_k[None]]), ring)
+    reached = jnp.maximum(ticks // grid.ticks + 1, hic_k)
+    return ring, hic_int + a_g * ((ticks - ticks_prev).astype(dtype) * q), reached, hic15, hic36
+
+
+def update(c: Carry, ticks, head: int, pelvis: int, env_force, env_depth, floor_depth, com_pos,
+           com_vel, ang_vel, head_xmat, grid: Grid) -> Carry:
+    """Fold one accepted step's start (clock ``ticks``, int32) into the carry.  env_force/depth,
+    floor_depth (G,), com_pos/vel, ang_vel (G, 3) at that time."""
+    ticks = jnp.asarray(ticks).astype(jnp.int32)
+    t = ticks.astype(env_force.dtype) * grid.quantum
     first = c.step == 0
     in_contact = env_depth > 0.0
     # the body starts settled on its support (zero penetration); whatever touches within the
@@ -110,21 +167,14 @@ def update(c: Carry, t, dt, head: int, pelvis: int, env_force, env_depth, floor_
     first_contact = jnp.where(hit, t, c.first_contact)
     contact_speed = jnp.where(hit, speed, c.contact_speed)
 
-    # head proper acceleration from the CoM velocity (backward difference), in g
+    # head proper acceleration: the mean over the step that ended now (velocity difference over
+    # its length), in g
     vh = com_vel[head]
-    acc = (vh - c.head_vel_prev) / dt - jnp.array([0.0, 0.0, -G0], vh.dtype)
+    h_prev = jnp.maximum(ticks - c.ticks_prev, 1).astype(vh.dtype) * grid.quantum
+    acc = (vh - c.head_vel_prev) / h_prev - jnp.array([0.0, 0.0, -G0], vh.dtype)
     a_g = jnp.where(first, 0.0, jnp.linalg.norm(acc) / G0)
-    hic_int = c.hic_int + a_g * dt
-    # windows ending now and starting k steps ago, k = 1..n36; ring[-k] = integral k steps ago
-    ring = c.hic_ring
-    k = jnp.arange(n36, 0, -1, dtype=ring.dtype)            # ring[i] is (n36 - i) steps back
-    valid = k <= (c.step.astype(ring.dtype))
-    width = k * dt
-    avg = jnp.maximum(hic_int - ring, 0.0) / width
-    hic = jnp.where(valid, width * avg ** 2.5, 0.0)
-    hic36 = jnp.maximum(c.hic36, jnp.max(hic))
-    hic15 = jnp.maximum(c.hic15, jnp.max(jnp.where(k <= n15, hic, 0.0)))
-    ring = jnp.concatenate([ring[1:], hic_int[None]])
+    ring, hic_int, hic_k, hic15, hic36 = hic_fold(
+        c.hic_ring, c.hic_int, c.hic_k, c.hic15, c.hic36, a_g, c.ticks_prev, ticks, grid)
 
     on_floor = floor_depth > 0.0
     floor0 = jnp.where(support, c.floor0 | on_floor, c.floor0)
@@ -138,7 +188,7 @@ def update(c: Carry, t, dt, head: int, pelvis: int, env_force, env_depth, floor_
         peak_force=peak_force, peak_time=peak_time, first_contact=first_contact,
         contact_speed=contact_speed, touching0=touching0, head_vel_prev=vh,
         head_peak_acc_g=jnp.maximum(c.head_peak_acc_g, a_g), hic_ring=ring, hic_int=hic_int,
-        hic15=hic15, hic36=hic36,
+        hic_k=hic_k, ticks_prev=ticks, hic15=hic15, hic36=hic36,
         head_peak_w=jnp.maximum(c.head_peak_w, jnp.linalg.norm(ang_vel[head])),
         head_peak_w_axes=jnp.maximum(c.head_peak_w_axes, jnp.abs(w_local)),
         last_moving=jnp.where(moving, t, c.last_moving),

@@ -1,0 +1,152 @@
+"""The adaptive clock of one fall: step sizes, the local error estimate, accept / reject.
+
+Scheme (docs/decisions.md T1-T6).  Each fall keeps its own clock, an integer number of ticks of
+``quantum = dt_max / 2**LEVELS``, and its own step level j (step ``dt_max / 2**j``, j = 0 the
+coarsest, j = LEVELS the finest).  A step:
+
+1. is cut to end at the fall's end and at the next switching event (push on / off, release of
+   the set-up drive: :func:`event_tick`), so a switch always falls on a step boundary;
+2. solves the linearly implicit average-acceleration (trapezoidal, theta = 1/2) step of
+   fallsweep.physics.dynamics for its mean acceleration a*;
+3. estimates its local position error with the Zienkiewicz & Xie (1991) estimator of the
+   Newmark average-acceleration rule, e = h^2 (beta - 1/6) |a_{n+1} - a_n| with beta = 1/4,
+   written with the mean accelerations of this and the previous step (a*_n - a*_{n-1} spans
+   (h_n + h_{n-1}) / 2, hence the factor 2 h / (h + h_prev)); max norm over the DoFs, metres
+   for the root translation and radians (a metre at 1 m) for the rotations;
+4. is rejected (state unchanged, level raised so that the predicted error is below ``SAFETY``
+   of the tolerance, local error ~ h^3) when e > tol, except at the finest level, which always
+   accepts (counted); an accepted step coarsens one level when the error of a step twice as
+   long would still be within SAFETY x tol (e <= COARSEN tol).
+
+The first step of a fall and a step that starts on a switching event carry no estimate (no
+previous acceleration of the same forces); a fall starts at the finest level and coarsens a
+level per step.  Integer clocks make every time exact in float32 and float64 alike, so both
+engines see the same step sizes and event ticks, and time never drifts over 10^5 steps.
+
+Fixed stepping (``adaptive = False``) is the same code with one level: every step is dt_max
+(the reference runs of the convergence study, bench/convergence.py).
+
+C twin: ``lane_step`` in fallsweep/native/fallsweep_native.c (event_tick, the controller).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+#: Step levels below dt_max: the finest step is dt_max / 64 (7.6 us at the default 0.49 ms).
+LEVELS = 6
+#: The default maximum step: 2^-11 s = 0.488 ms (within 3 % of the earlier fixed 0.5 ms; a power
+#: of two so that the tick of 7.63 us and every step are exact binary fractions of a second).
+DT_MAX_S = 2.0 ** -11
+#: Allowed maximum steps (s): below 0.12 ms the adaptive scheme gains nothing; above 1 ms the
+#: coarse level under-resolves the swing of the limbs in flight (docs/decisions.md T5).
+DT_MAX_RANGE_S = (1.0e-4, 1.0e-3)
+#: Default local error tolerance (m, or rad at 1 m): bench/convergence.py.
+TOLERANCE_M = 1.0e-7
+#: looser tolerances move the head peak and HIC15 by more than 2 % (bench/convergence.py)
+TOLERANCE_RANGE_M = (1.0e-9, 2.0e-7)
+#: fixed steps (scheme = "fixed", references): at most 20 us (head peak within 0.5 % of the
+#: extrapolated limit in scenario 4; 18 % low at 0.49 ms)
+FIXED_DT_RANGE_S = (1.0e-6, 2.0e-5)
+#: theta of the linearly implicit step (1/2: average acceleration, second order, no numerical
+#: damping; 1: the earlier backward-Euler-like step).
+THETA = 0.5
+SAFETY = 0.9
+#: coarsen when doubling the step (error x 8) would still keep e <= SAFETY x tol
+COARSEN = SAFETY / 8.0
+#: the reference step of the explicit friction's viscous cap (DAMPING_CAP m / FRICTION_DT_S):
+#: a constant of the friction law, not the step taken, so the law does not change with the step
+FRICTION_DT_S = 5.0e-4
+#: HIC grid: the running integral of the head acceleration is sampled every dt_max / 4 (122 us
+#: at the default, 8.2 kHz; the windows' end points lie on this grid, as for sampled test data)
+HIC_GRID_DIV = 4
+
+
+class Clock(NamedTuple):
+    """One fall's clock (all traced)."""
+
+    ticks: jnp.ndarray      # int32: time = ticks * quantum
+    level: jnp.ndarray      # int32: step = dt_max / 2**level
+    have: jnp.ndarray       # bool: a_prev is the previous accepted step's acceleration
+    h_prev: jnp.ndarray     # size of the previous accepted step (s)
+    a_prev: jnp.ndarray     # (nv,) its mean acceleration
+    n_accepted: jnp.ndarray  # int32
+    n_rejected: jnp.ndarray  # int32
+    n_floor: jnp.ndarray    # int32: accepted at the finest level above tolerance
+    err_max: jnp.ndarray    # largest accepted error estimate
+
+
+def quantum(dt_max: float, levels: int) -> float:
+    return float(dt_max) / 2 ** int(levels)
+
+
+def start_clock(nv: int, levels: int, dtype=jnp.float32) -> Clock:
+    z = lambda: jnp.zeros((), jnp.int32)
+    return Clock(ticks=z(), level=jnp.asarray(levels, jnp.int32), have=jnp.zeros((), bool),
+                 h_prev=jnp.zeros((), dtype), a_prev=jnp.zeros((nv,), dtype), n_accepted=z(),
+                 n_rejected=z(), n_floor=z(), err_max=jnp.zeros((), dtype))
+
+
+def event_tick(t_event, q: float):
+    """The first tick at or after ``t_event`` (1e-3 tick tolerance: an event on a tick is on it
+    in float32 and float64 alike); int32, clipped to +-2^30."""
+    k = jnp.ceil(t_event / q - 1e-3)
+    return jnp.clip(k, -2.0 ** 30, 2.0 ** 30).astype(jnp.int32)
+
+
+def step_ticks(clock: Clock, end_ticks, events, levels: int):
+    """(ticks of the step at the clock's level, cut to the end and to the next event;
+    whether the step starts on an event)."""
+    room = end_ticks - clock.ticks
+    ev = events                                            # (E,) int32 ticks
+    ahead = jnp.where(ev > clock.ticks, ev - clock.ticks, room)
+    room = jnp.minimum(room, jnp.min(ahead))
+    nt = jnp.left_shift(jnp.int32(1), jnp.int32(levels) - clock.level)
+    return jnp.minimum(nt, room), jnp.any(ev == clock.ticks)
+
+
+def local_error(clock: Clock, a, h, at_event):
+    """Zienkiewicz & Xie (1991) local error estimate of the step (see the module docstring)."""
+    d = jnp.max(jnp.abs(a - clock.a_prev))
+    e = h * h / 12.0 * d * (2.0 * h / (h + clock.h_prev))
+    e = jnp.where(jnp.isfinite(e), e, jnp.inf)
+    return jnp.where(clock.have & ~at_event, e, 0.0)
+
+
+def control(clock: Clock, err, tol: float, levels: int, adaptive: bool):
+    """(accept, new level) for a step of error ``err`` at the clock's level."""
+    level = clock.level
+    if not adaptive:
+        return jnp.ones((), bool), level
+    reject = (err > tol) & (level < levels)
+    r = jnp.cbrt(err / tol) / SAFETY
+    up = jnp.clip(jnp.ceil(jnp.log2(jnp.maximum(r, 1.0))).astype(jnp.int32), 1, levels - level)
+    coarsen = (level > 0) & (err <= tol * COARSEN)
+    new = jnp.where(reject, level + up, jnp.where(coarsen, level - 1, level))
+    return ~reject, new
+
+
+def advance_clock(clock: Clock, accept, level, nt, h, a, err, tol: float) -> Clock:
+    """The clock after an attempt (accepted: time moves, a_prev = a)."""
+    w = lambda new, old: jnp.where(accept, new, old)
+    return Clock(ticks=w(clock.ticks + nt, clock.ticks), level=level,
+                 have=w(jnp.ones((), bool), clock.have), h_prev=w(h, clock.h_prev),
+                 a_prev=w(a.astype(clock.a_prev.dtype), clock.a_prev),
+                 n_accepted=clock.n_accepted + accept.astype(jnp.int32),
+                 n_rejected=clock.n_rejected + (~accept).astype(jnp.int32),
+                 n_floor=clock.n_floor + (accept & (err > tol)).astype(jnp.int32),
+                 err_max=w(jnp.maximum(clock.err_max, err), clock.err_max))
+
+
+def hic_grid_ticks(levels: int) -> int:
+    """Ticks between two HIC grid points (dt_max / HIC_GRID_DIV)."""
+    return max(1, 2 ** int(levels) // HIC_GRID_DIV)
+
+
+def hic_ring_size(dt_max: float) -> tuple[int, int]:
+    """Grid intervals in the longest 15 ms and 36 ms windows."""
+    g = float(dt_max) / HIC_GRID_DIV
+    return int(math.floor(0.015 / g + 1e-9)), int(math.floor(0.036 / g + 1e-9))
