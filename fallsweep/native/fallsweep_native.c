@@ -233,6 +233,7 @@ typedef struct {
 typedef struct {
   double force[G][3], torque[G][3];
   double env_force[G], env_normal[G], env_depth[G], self_force[G], floor_depth[G];
+  int impact;   /* contact.ContactOutput.impact */
 } cout_t;
 
 /* contact.evaluate */
@@ -308,6 +309,9 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
       cross3(v, w, r);
       for (int k = 0; k < 3; k++) v[k] = cvel[g][3 + k] + v[k];
       double vn = dot3(v, n);
+      if (mask > 0.0 && fabs(vn) > S->impact_speed && depth > -S->impact_horizon * dmax(-vn, 0.0)
+          && depth > -0.5)
+        o->impact = 1;
       double fn = normal_force(depth, -vn, &env);
       double ft[3] = {0, 0, 0};
       if (depth > 0.0) {
@@ -435,7 +439,7 @@ static inline long event_tick(const fs_static* S, double te) {
 /* dynamics.applied_forces at the state of d (after mj_fwdPosition / mj_fwdVelocity): sets
  * d->qfrc_applied and d->xfrc_applied, fills K and C (nv x nv) and, when rec != NULL, the record */
 static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* m, mjData* d, float* rec,
-                           double* Km, double* Cm, long ticks) {
+                           double* Km, double* Cm, long ticks, int* impact) {
   const int nv = m->nv;
   double t = d->time;
   const double* q = d->qpos + 7;
@@ -466,6 +470,7 @@ static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* 
   cout_t o;
   lin_t L;
   contact_evaluate(S, P, m, d, &o, &L);
+  if (impact) *impact = o.impact;
   mju_zero(d->xfrc_applied, 6 * m->nbody);
   for (int g = 0; g < G; g++) {
     double* x = d->xfrc_applied + 6 * S->body_ids[g];
@@ -554,7 +559,10 @@ static int lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjD
   double Km[NVMAX * NVMAX], Cm[NVMAX * NVMAX], M0[NVMAX * NVMAX], M[NVMAX * NVMAX], a[NVMAX];
   mj_fwdPosition(m, d);
   mj_fwdVelocity(m, d);
-  applied_forces(S, P, m, d, rec, Km, Cm, ticks);
+  int impact = 0;
+  applied_forces(S, P, m, d, rec, Km, Cm, ticks, &impact);
+  /* dynamics.mjx_step: environment impacts at stepping.IMPACT_DT_S or finer */
+  if (S->adaptive && impact && cs[CS_LEVEL] < S->impact_level) cs[CS_LEVEL] = S->impact_level;
   mj_fwdActuation(m, d);
   mj_fwdAcceleration(m, d);
   mj_fullM(m, d, M0);
@@ -632,7 +640,7 @@ int fs_forces(const fs_static* S, const fs_lane* P, const mjModel* m, mjData* d,
               float* rec) {
   mj_fwdPosition(m, d);
   mj_fwdVelocity(m, d);
-  applied_forces(S, P, m, d, rec, Km, Cm, (long)floor(d->time / S->quantum + 0.5));
+  applied_forces(S, P, m, d, rec, Km, Cm, (long)floor(d->time / S->quantum + 0.5), NULL);
   return 0;
 }
 

@@ -45,6 +45,9 @@ from fallsweep.body.environment import SceneParams
 
 #: friction regularisation velocity (m/s): below it friction fades linearly to zero.
 V_EPS = 1.0e-3
+#: normal speed above which an environment contact is an impact (the step refines to
+#: stepping.IMPACT_DT_S; docs/decisions.md T3): the rest speed of the reductions
+IMPACT_SPEED_MPS = 1.0
 _N_PLATFORM_DIRS = 33   # quarter circle, 2.8 deg apart
 _N_RAIL_DIRS = 64       # full circle
 
@@ -64,6 +67,10 @@ class ContactOutput(NamedTuple):
     lin_normal: jax.Array     #: (C, 3)
     lin_k: jax.Array          #: (C,) N/m
     lin_c: jax.Array          #: (C,) N s/m
+    #: an environment impact now or within the next largest step (stepping.IMPACT_DT_S):
+    #: a segment moving faster than IMPACT_SPEED_MPS along the normal while in contact, or
+    #: approaching a surface it would reach within 1.5 largest steps (``impact_horizon_s``)
+    impact: jax.Array = None  #: () bool
 
 
 def adams_step(x, x0, h0, x1, h1):
@@ -188,7 +195,7 @@ def point_velocity(cvel, subtree_com_root, points):
 
 def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_com_root,
              scene: SceneParams, env_law: ContactLaw, self_law: ContactLaw, pairs, dt,
-             pair_offset_m=0.0, env_mask=1.0):
+             pair_offset_m=0.0, env_mask=1.0, impact_horizon_s=0.0):
     """All contact forces for one state.
 
     Shapes: geom_* (G, ...) one ellipsoid per segment; xipos, cvel (G, ...) of each geom's body;
@@ -203,10 +210,15 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
     S = _ellipsoid_shape(geom_xmat, geom_size)
     c_cap_env = DAMPING_CAP * geom_mass / dt
     lin = []     # (point, normal, k, c) per environment contact kind
+    impacts = []
+    emask = jnp.broadcast_to(jnp.asarray(env_mask, c.dtype), (G,)) > 0
 
     def env_contact(p, depth, n):
         v = point_velocity(cvel, subtree_com_root, p)
         vn = jnp.sum(v * n, -1)
+        fast = jnp.abs(vn) > IMPACT_SPEED_MPS
+        near = depth > -impact_horizon_s * jnp.maximum(-vn, 0.0)
+        impacts.append(jnp.any(fast & near & emask & (depth > -0.5)))
         # the normal damping is integrated implicitly by the engine: no explicit cap needed
         fn = normal_force(depth, -vn, env_law, jnp.inf)
         ft = friction_force(v - vn[:, None] * n, fn, env_law.mu, c_cap_env)
@@ -288,6 +300,7 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
         lin_normal=jnp.concatenate([n for _, n, _, _ in lin] + [n]),
         lin_k=jnp.concatenate([k for _, _, k, _ in lin] + [k_s * (fn > 0)]),
         lin_c=jnp.concatenate([cc for _, _, _, cc in lin] + [c_s * (fn > 0)]),
+        impact=jnp.any(jnp.stack(impacts)),
     )
 
 

@@ -225,7 +225,8 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
         geom_xpos[g], geom_xmat[g].reshape(-1, 3, 3), geom_size[g], body_mass[b], xipos[b], cvel[b],
         subtree_com[1], params.scene, params.env_law, params.self_law, jnp.asarray(static.pairs),
         stepping.FRICTION_DT_S,
-        params.pair_offset_m, params.env_mask)
+        params.pair_offset_m, params.env_mask,
+        impact_horizon_s=stepping.IMPACT_HORIZON * static.dt)
     xfrc = jnp.zeros((static.nbody, 6), out.xfrc.dtype).at[b].set(out.xfrc)
 
     # push: force at a point of one segment during [t0, t0 + duration)
@@ -267,6 +268,10 @@ def mjx_step(static: Static, m: mjx.Model, d: mjx.Data, params: PhysicsParams, c
         m.body_mass, d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.cdof, clock.ticks)
     d = d.replace(qfrc_applied=qfrc, xfrc_applied=xfrc)
     d = mjx.fwd_acceleration(m, d)
+    if static.adaptive:
+        floor = stepping.impact_level(static.dt, static.n_levels)
+        clock = clock._replace(level=jnp.where(out.impact, jnp.maximum(clock.level, floor),
+                                               clock.level))
     nt, at_event = stepping.step_ticks(clock, end_ticks, event_ticks(static, ctrl), static.n_levels)
     h = nt.astype(d.qvel.dtype) * static.quantum
     th = static.theta

@@ -105,7 +105,9 @@ _STATIC_SPEC = (
     ("is_linear", "int", (N_HINGE,)), ("n_poly", "int", (N_HINGE,)),
     ("dt", "double", None), ("quantum", "double", None), ("theta", "double", None),
     ("tol", "double", None), ("safety", "double", None), ("coarsen", "double", None),
-    ("friction_dt", "double", None), ("levels", "int", None), ("adaptive", "int", None),
+    ("friction_dt", "double", None),
+    ("impact_speed", "double", None), ("impact_horizon", "double", None),
+    ("impact_level", "int", None), ("levels", "int", None), ("adaptive", "int", None),
     ("dof_mask", "double", (G, NVMAX)),
     ("term_sign", "double", (N_HINGE, MAX_TERMS)), ("term_expa", "double", (N_HINGE, MAX_TERMS)),
     ("term_b", "double", (N_HINGE, MAX_TERMS, MAX_VARS)), ("poly", "double", (N_HINGE, MAX_POLY)),
@@ -292,7 +294,11 @@ def make_static(static: Static, mj_model, head: int):
                 is_linear=passive._IS_LINEAR.astype(int), dt=float(static.dt),
                 quantum=float(static.quantum), theta=float(static.theta), tol=float(static.tol),
                 safety=stepping.SAFETY, coarsen=stepping.COARSEN,
-                friction_dt=stepping.FRICTION_DT_S, levels=int(static.n_levels),
+                friction_dt=stepping.FRICTION_DT_S,
+                impact_speed=contact_mod.IMPACT_SPEED_MPS,
+                impact_horizon=stepping.IMPACT_HORIZON * float(static.dt),
+                impact_level=stepping.impact_level(static.dt, static.n_levels),
+                levels=int(static.n_levels),
                 adaptive=int(bool(static.adaptive)),
                 zero_offset=passive.ZERO_OFFSET_NM, rad2deg=passive._RAD2DEG, deg=passive.DEG,
                 exp_arg_max=passive.EXP_ARG_MAX, stop_factor=passive.STOP_FACTOR,
@@ -433,9 +439,9 @@ class NativeBatch:
 
 # ------------------------------------------------------------------------------- reductions
 
-@functools.partial(jax.jit, static_argnames=("n", "n36"))
-def _carry0(n: int, n36: int):
-    c = red.init(n36)
+@functools.partial(jax.jit, static_argnames=("n", "grid"))
+def _carry0(n: int, grid):
+    c = red.init(grid)
     return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), c)
 
 
@@ -479,7 +485,7 @@ def _fold(nb: NativeBatch, static: Static, n_steps: int, head: int, block: int,
     end = int(n_steps) * 2 ** static.n_levels
     block = max(1, int(block))
     every = block if every is None else max(1, int(every))
-    carry = _carry0(nb.n, grid.n36)
+    carry = _carry0(nb.n, grid)
     last_depth = np.zeros((nb.n, G), np.float32)
     while np.any(nb.ticks < end):
         pieces, filled = [], 0
@@ -523,19 +529,22 @@ def rollouts_native(static: Static, model, inputs, n_steps: int, head: int, tors
 def rollouts_native_recorded(static: Static, model, inputs, n_steps: int, head: int,
                              torso: int, lane: int, every: int, threads: int | None = None,
                              block: int = 200):
-    """``rollouts_native`` plus the trajectory of one lane every ``every`` steps (replay):
-    the same blocks of ``block`` steps (so bit for bit the same reductions), stepped ``every``
-    steps at a time.  Returns (results dict, trajectory dict of NumPy arrays: time_s, qpos,
-    qvel after each piece with the initial state first, and the per-step record fields of the
-    last step of each piece)."""
+    """``rollouts_native`` plus the trajectory of one lane every ``every`` accepted steps
+    (replay): the same blocks of ``block`` steps (so bit for bit the same reductions), stepped
+    ``every`` steps at a time.  Returns (results dict, trajectory dict of NumPy arrays: time_s,
+    qpos, qvel after each piece with the initial state first, and the per-step record fields of
+    the last step of each piece)."""
     nb = NativeBatch(static, model, inputs, head, threads)
     times, qs, vs, recs = [0.0], [nb.qpos[lane].copy()], [nb.qvel[lane].copy()], []
 
     def keep(rec):
+        took = np.flatnonzero(record_field(rec[lane], "ticks") >= 0)
+        if not len(took):
+            return                                      # the lane was already at its end
         times.append(float(nb.time[lane]))
         qs.append(nb.qpos[lane].copy())
         vs.append(nb.qvel[lane].copy())
-        recs.append(rec[lane, -1])
+        recs.append(rec[lane, took[-1]])
 
     out = _results(nb, static, _fold(nb, static, n_steps, head, block, every, keep), torso)
     fields = nb.split(np.stack(recs)[None])            # (1, T, R)

@@ -24,13 +24,14 @@ HIC (Versace 1971 / FMVSS 208 form, reference file validation-data.md section 5)
 HIC = max over t1 < t2, t2 - t1 <= W, of (t2 - t1) [ (1/(t2 - t1)) int_t1^t2 a dt ]^2.5, a in g.
 The head acceleration is the mean over each step actually taken (velocity difference over the
 step's length), so its running integral I(t) is exact and piecewise linear on the real time
-axis.  I is sampled on a fixed grid (stepping.hic_grid_ticks: dt_max / 4, 122 us at the
-default step, wherever the steps fall; a step crossing several grid points gives each its
-exact value) and a ring buffer holds it at the last 36 ms of grid points; every window between
-two grid points, up to 15 ms / 36 ms, is evaluated as each grid point is reached - HIC of the
-exact integral, window end points on the grid, as for test data sampled at that rate.  The
-carry stays O(1) in the number of steps (tests/test_reductions.py: a half-sine pulse on random
-steps against its closed form).
+axis.  Two ring buffers keep I at fixed grid points, wherever the steps fall (a step crossing
+several grid points gives each its exact value): a fine grid (2^-16 s, the impact step) over
+the last 4 ms and a coarse one (2^-13 s) over the last 36 ms (:class:`Grid`).  At every
+accepted step's end every window ending there and starting at a kept grid point, up to 15 ms /
+36 ms, is evaluated: HIC of the exact integral, windows from the grid to the steps actually
+taken (short pulses, which the impact steps resolve, at 15 us resolution; long windows at
+122 us).  The carry stays O(1) in the number of steps (tests/test_reductions.py: a half-sine
+pulse on random steps against its closed form, and brute force on coarse random steps).
 
 BrIC (Takhounts et al. 2013): sqrt((wx/66.25)^2 + (wy/56.45)^2 + (wz/42.87)^2), w the peak
 absolute head angular velocity components (rad/s) about the head's anatomical axes (x anterior,
@@ -65,9 +66,11 @@ class Carry(NamedTuple):
     touching0: jax.Array         # (G,) bool, in contact at t = 0
     head_vel_prev: jax.Array     # (3,)
     head_peak_acc_g: jax.Array
-    hic_ring: jax.Array          # (W36,) running integral of a (g s) at the last W36 grid points
+    hic_ring: jax.Array          # (n_fine,) running integral of a (g s) at the last fine points
+    hic_ring_c: jax.Array        # (n_coarse,) ... at the last coarse grid points
     hic_int: jax.Array           # running integral of a (g s) at the last sample
-    hic_k: jax.Array             # int32: the next grid point to reach
+    hic_k: jax.Array             # int32: the next fine grid point to reach
+    hic_kc: jax.Array            # int32: the next coarse grid point to reach
     ticks_prev: jax.Array        # int32: clock of the last sample
     hic15: jax.Array
     hic36: jax.Array
@@ -83,33 +86,43 @@ class Carry(NamedTuple):
 
 
 class Grid(NamedTuple):
-    """The HIC sampling grid of a static configuration (hashable)."""
+    """The HIC sampling of a static configuration (hashable): the running integral of the
+    head acceleration is kept at the grid points of a fine grid over the last FINE_SPAN_S and
+    of a coarse grid over the last 36 ms; windows end at every step end and start at a grid
+    point."""
 
     quantum: float    #: seconds per clock tick
-    ticks: int        #: ticks between grid points
-    n15: int          #: grid intervals in the longest 15 ms window
-    n36: int          #: ... and 36 ms window
-    per_step: int     #: most grid points one step can cross
+    fine: int         #: ticks between fine grid points
+    n_fine: int       #: fine grid intervals kept (FINE_SPAN_S; the ring holds n_fine + 1 points)
+    coarse: int       #: ticks between coarse grid points
+    n_coarse: int     #: coarse grid intervals kept (36 ms)
+    per_step: int     #: most ticks one step spans
+
+
+#: fine HIC grid: the impact step (2^-16 s, 15.3 us), over the last 4 ms (short pulses); coarse
+#: grid 2^-13 s (122 us) over the last 36 ms (windows of 4-36 ms)
+FINE_S, FINE_SPAN_S, COARSE_S = 2.0 ** -16, 0.004, 2.0 ** -13
 
 
 def grid_of(static) -> Grid:
-    """The HIC grid of a dynamics.Static (stepping.hic_grid_ticks, hic_ring_size)."""
-    from fallsweep.physics import stepping
-    levels = static.n_levels
-    gt = stepping.hic_grid_ticks(levels) if levels else 1
-    dt_grid = gt * static.quantum
-    n15 = max(1, int(np.floor(0.015 / dt_grid + 1e-9)))
-    n36 = max(1, int(np.floor(0.036 / dt_grid + 1e-9)))
-    return Grid(float(static.quantum), int(gt), n15, n36, max(1, (2 ** levels) // gt))
+    """The HIC grid of a dynamics.Static (its clock quantum and largest step)."""
+    q = float(static.quantum)
+    fine = max(1, int(round(FINE_S / q)))
+    coarse = max(fine, int(round(COARSE_S / q)))
+    n_fine = max(1, int(np.floor(FINE_SPAN_S / (fine * q) + 1e-9)))
+    n_coarse = max(1, int(np.floor(0.036 / (coarse * q) + 1e-9)))
+    return Grid(q, fine, n_fine, coarse, n_coarse, int(2 ** static.n_levels))
 
 
-def init(n36: int, dtype=jnp.float32) -> Carry:
+def init(grid: Grid, dtype=jnp.float32) -> Carry:
     G = 15
     z = lambda *s: jnp.zeros(s, dtype)
     return Carry(
         peak_force=z(G), peak_time=z(G), first_contact=jnp.full((G,), jnp.inf, dtype),
         contact_speed=z(G), touching0=jnp.zeros((G,), bool), head_vel_prev=z(3),
-        head_peak_acc_g=z(), hic_ring=z(n36), hic_int=z(), hic_k=jnp.ones((), jnp.int32),
+        head_peak_acc_g=z(), hic_ring=z(grid.n_fine + 1), hic_ring_c=z(grid.n_coarse + 1),
+        hic_int=z(),
+        hic_k=jnp.ones((), jnp.int32), hic_kc=jnp.ones((), jnp.int32),
         ticks_prev=jnp.zeros((), jnp.int32), hic15=z(), hic36=z(),
         head_peak_w=z(), head_peak_w_axes=z(3), last_moving=z(), max_depth=z(), max_speed=z(),
         floor0=jnp.zeros((G,), bool), landing_time=jnp.asarray(jnp.inf, dtype),
@@ -122,29 +135,48 @@ def segment_velocities(cvel, xipos, subtree_com_root):
     return v + jnp.cross(w, xipos - subtree_com_root), w
 
 
-def hic_fold(ring, hic_int, hic_k, hic15, hic36, a_g, ticks_prev, ticks, grid: Grid):
-    """Fold a step [ticks_prev, ticks] of constant head acceleration ``a_g`` (g) into the HIC
-    ring: each grid point it reaches gets the exact integral and closes every window ending
-    there.  Returns (ring, integral at ticks, next grid point, hic15, hic36)."""
+def _ring_push(ring, k_next, I0, a_g, ticks_prev, ticks, every: int, per_step: int, q):
+    """Append to ``ring`` the integral at each grid point (multiples of ``every`` ticks) in
+    (ticks_prev, ticks] - at most ceil(per_step / every) + 1 of them - exactly (constant
+    ``a_g`` over the step).  Returns (ring, next grid point)."""
     dtype = ring.dtype
+    m = min(ring.shape[0], -(-per_step // every) + 1)
+    k = k_next + jnp.arange(m)
+    tk = k * every
+    ok = (tk <= ticks) & (tk > ticks_prev)
+    cand = I0 + a_g * ((tk - ticks_prev).astype(dtype) * q)
+    count = jnp.sum(ok.astype(jnp.int32))
+    ext = jnp.concatenate([ring, cand])
+    ring = jax.lax.dynamic_slice(ext, (count,), (ring.shape[0],))
+    return ring, k_next + count
+
+
+def hic_fold(c, a_g, ticks, grid: Grid):
+    """Fold a step [c.ticks_prev, ticks] of constant head acceleration ``a_g`` (g): the rings
+    get the exact integral at the grid points the step reaches, then every window ending at
+    this step's end and starting at a kept grid point is evaluated.  Returns (fine ring,
+    coarse ring, integral now, next fine point, next coarse point, hic15, hic36)."""
+    dtype = c.hic_ring.dtype
     q = grid.quantum
-    n36 = ring.shape[0]
-    j = jnp.arange(n36, 0, -1)                   # ring[i] is the grid point (n36 - i) back
-    width = (j * grid.ticks).astype(dtype) * q
-    for m in range(grid.per_step):
-        k = hic_k + m
-        tk = k * grid.ticks
-        ok = (tk <= ticks) & (tk > ticks_prev)
-        I_k = hic_int + a_g * ((tk - ticks_prev).astype(dtype) * q)
-        valid = (k - j) >= 0
-        avg = jnp.maximum(I_k - ring, 0.0) / width
-        hic = jnp.where(valid, width * avg ** 2.5, 0.0)
-        hic36 = jnp.where(ok, jnp.maximum(hic36, jnp.max(hic)), hic36)
-        hic15 = jnp.where(ok, jnp.maximum(hic15, jnp.max(jnp.where(j <= grid.n15, hic, 0.0))),
-                          hic15)
-        ring = jnp.where(ok, jnp.concatenate([ring[1:], I_k[None]]), ring)
-    reached = jnp.maximum(ticks // grid.ticks + 1, hic_k)
-    return ring, hic_int + a_g * ((ticks - ticks_prev).astype(dtype) * q), reached, hic15, hic36
+    t_prev = c.ticks_prev
+    I_now = c.hic_int + a_g * ((ticks - t_prev).astype(dtype) * q)
+    ring, kf = _ring_push(c.hic_ring, c.hic_k, c.hic_int, a_g, t_prev, ticks, grid.fine,
+                          grid.per_step, q)
+    ring_c, kc = _ring_push(c.hic_ring_c, c.hic_kc, c.hic_int, a_g, t_prev, ticks, grid.coarse,
+                            grid.per_step, q)
+    hic15, hic36 = c.hic15, c.hic36
+    for r, k_next, every in ((ring, kf, grid.fine), (ring_c, kc, grid.coarse)):
+        n = r.shape[0]
+        j = jnp.arange(n, 0, -1)                       # r[i]: grid point k_next - j[i]
+        k0 = k_next - j
+        width = (ticks - k0 * every).astype(dtype) * q
+        valid = (k0 >= 0) & (width > 0)
+        w = jnp.where(valid, width, 1.0)
+        avg = jnp.maximum(I_now - r, 0.0) / w
+        hic = jnp.where(valid & (width <= 0.036 + 1e-9), w * avg ** 2.5, 0.0)
+        hic36 = jnp.maximum(hic36, jnp.max(hic))
+        hic15 = jnp.maximum(hic15, jnp.max(jnp.where(width <= 0.015 + 1e-9, hic, 0.0)))
+    return ring, ring_c, I_now, kf, kc, hic15, hic36
 
 
 def update(c: Carry, ticks, head: int, pelvis: int, env_force, env_depth, floor_depth, com_pos,
@@ -173,8 +205,7 @@ def update(c: Carry, ticks, head: int, pelvis: int, env_force, env_depth, floor_
     h_prev = jnp.maximum(ticks - c.ticks_prev, 1).astype(vh.dtype) * grid.quantum
     acc = (vh - c.head_vel_prev) / h_prev - jnp.array([0.0, 0.0, -G0], vh.dtype)
     a_g = jnp.where(first, 0.0, jnp.linalg.norm(acc) / G0)
-    ring, hic_int, hic_k, hic15, hic36 = hic_fold(
-        c.hic_ring, c.hic_int, c.hic_k, c.hic15, c.hic36, a_g, c.ticks_prev, ticks, grid)
+    ring, ring_c, hic_int, hic_k, hic_kc, hic15, hic36 = hic_fold(c, a_g, ticks, grid)
 
     on_floor = floor_depth > 0.0
     floor0 = jnp.where(support, c.floor0 | on_floor, c.floor0)
@@ -187,8 +218,8 @@ def update(c: Carry, ticks, head: int, pelvis: int, env_force, env_depth, floor_
     return Carry(
         peak_force=peak_force, peak_time=peak_time, first_contact=first_contact,
         contact_speed=contact_speed, touching0=touching0, head_vel_prev=vh,
-        head_peak_acc_g=jnp.maximum(c.head_peak_acc_g, a_g), hic_ring=ring, hic_int=hic_int,
-        hic_k=hic_k, ticks_prev=ticks, hic15=hic15, hic36=hic36,
+        head_peak_acc_g=jnp.maximum(c.head_peak_acc_g, a_g), hic_ring=ring, hic_ring_c=ring_c,
+        hic_int=hic_int, hic_k=hic_k, hic_kc=hic_kc, ticks_prev=ticks, hic15=hic15, hic36=hic36,
         head_peak_w=jnp.maximum(c.head_peak_w, jnp.linalg.norm(ang_vel[head])),
         head_peak_w_axes=jnp.maximum(c.head_peak_w_axes, jnp.abs(w_local)),
         last_moving=jnp.where(moving, t, c.last_moving),

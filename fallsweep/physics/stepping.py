@@ -45,9 +45,10 @@ DT_MAX_S = 2.0 ** -11
 #: coarse level under-resolves the swing of the limbs in flight (docs/decisions.md T5).
 DT_MAX_RANGE_S = (1.0e-4, 1.0e-3)
 #: Default local error tolerance (m, or rad at 1 m): bench/convergence.py.
-TOLERANCE_M = 1.0e-7
-#: looser tolerances move the head peak and HIC15 by more than 2 % (bench/convergence.py)
-TOLERANCE_RANGE_M = (1.0e-9, 2.0e-7)
+TOLERANCE_M = 3.0e-7
+#: looser tolerances move the head peak of the 6 m platform fall by more than 2 % (1e-6: +3.2 %;
+#: bench/RESULTS.md)
+TOLERANCE_RANGE_M = (1.0e-9, 3.0e-7)
 #: fixed steps (scheme = "fixed", references): at most 20 us (head peak within 0.5 % of the
 #: extrapolated limit in scenario 4; 18 % low at 0.49 ms)
 FIXED_DT_RANGE_S = (1.0e-6, 2.0e-5)
@@ -60,9 +61,21 @@ COARSEN = SAFETY / 8.0
 #: the reference step of the explicit friction's viscous cap (DAMPING_CAP m / FRICTION_DT_S):
 #: a constant of the friction law, not the step taken, so the law does not change with the step
 FRICTION_DT_S = 5.0e-4
-#: HIC grid: the running integral of the head acceleration is sampled every dt_max / 4 (122 us
-#: at the default, 8.2 kHz; the windows' end points lie on this grid, as for sampled test data)
-HIC_GRID_DIV = 4
+
+
+#: the step during environment impacts (contact.ContactOutput.impact): the scheme's linearly
+#: implicit step uses an approximate Jacobian (normal contact stiffness and damping, hard stops;
+#: not the joint laws' elasticity nor the contact geometry), so it converges at first order in
+#: impacts whatever the error estimate says; 2^-16 s keeps the head peak and HIC15 of the
+#: reference falls within 1 % of the extrapolated limit (bench/RESULTS.md)
+IMPACT_DT_S = 2.0 ** -16
+#: an approaching segment within IMPACT_HORIZON largest steps of a surface refines first
+IMPACT_HORIZON = 1.5
+
+
+def impact_level(dt_max: float, levels: int) -> int:
+    """The level whose step is at most IMPACT_DT_S."""
+    return int(min(levels, max(0, math.ceil(math.log2(dt_max / IMPACT_DT_S) - 1e-9))))
 
 
 class Clock(NamedTuple):
@@ -139,14 +152,3 @@ def advance_clock(clock: Clock, accept, level, nt, h, a, err, tol: float) -> Clo
                  n_rejected=clock.n_rejected + (~accept).astype(jnp.int32),
                  n_floor=clock.n_floor + (accept & (err > tol)).astype(jnp.int32),
                  err_max=w(jnp.maximum(clock.err_max, err), clock.err_max))
-
-
-def hic_grid_ticks(levels: int) -> int:
-    """Ticks between two HIC grid points (dt_max / HIC_GRID_DIV)."""
-    return max(1, 2 ** int(levels) // HIC_GRID_DIV)
-
-
-def hic_ring_size(dt_max: float) -> tuple[int, int]:
-    """Grid intervals in the longest 15 ms and 36 ms windows."""
-    g = float(dt_max) / HIC_GRID_DIV
-    return int(math.floor(0.015 / g + 1e-9)), int(math.floor(0.036 / g + 1e-9))

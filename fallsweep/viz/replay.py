@@ -12,10 +12,11 @@ bit for bit.  It can, because:
   inverse table, whose simulation order is not the table's, copies of the row: lanes are
   independent of their neighbours, which ``tests/test_sweep.py`` checks);
 * the physics program is the sweep's own ``chunk_advance`` (fallsweep.physics.batch), whose
-  number of steps is an argument, so advancing ``every`` steps at a time and reading the state
-  in between is bit-for-bit the sweep's single call; the trajectory is read off the carried
+  attempt budget and stop time are arguments, so advancing to each frame time in turn and
+  reading the state in between is bit-for-bit the sweep's single call (a stop never cuts a
+  step: each fall's adaptive steps are the same); the trajectory is read off the carried
   state (``State.last``: the last step's sample), not from a second, differently compiled
-  program.
+  program; frames fall where the clock first passes each ``every`` largest steps of time.
 
 The backend must be the run's (a CPU and a GPU disagree in the last bits, and chaos makes them
 diverge after impacts); a different backend is a one-line error.
@@ -187,8 +188,9 @@ def load_table(path) -> tuple[pd.DataFrame, dict, Path]:
 
 def _replay_mjx(engine: Engine, inputs, n_steps: int, lane: int, every: int, dt: float,
                 progress: bool):
-    """The chunk through the sweep's own programs, ``every`` steps at a time: (results, the
-    lane's trajectory)."""
+    """The chunk through the sweep's own programs, stopping each time the clocks pass another
+    ``every`` largest steps of time (``until``, which never cuts a step): (results, the lane's
+    trajectory)."""
     sc = engine.scenario
     mx = engine.device_model()
     inputs = jax.device_put(inputs)
@@ -196,22 +198,27 @@ def _replay_mjx(engine: Engine, inputs, n_steps: int, lane: int, every: int, dt:
     take = lambda tree: jax.tree_util.tree_map(lambda a: np.asarray(a[lane]), tree)  # noqa: E731
     # initial state, after the settle onto the start surface
     qs, vs, samples = [np.asarray(state.d.qpos[lane])], [np.asarray(state.d.qvel[lane])], []
-    done = 0
-    while done < n_steps:
-        k = min(every, n_steps - done)
-        state = batch_mod.advance_chunk(sc.static, mx, inputs, state, k, sc.head)
-        done += k
+    times = [0.0]
+    per = every * 2 ** sc.static.n_levels
+    end = n_steps * 2 ** sc.static.n_levels
+    budget = batch_mod.attempt_budget(n_steps)
+    j = 0
+    while int(np.min(np.asarray(state.clock.ticks))) < end:
+        j += 1
+        state = batch_mod.advance_chunk(sc.static, mx, inputs, state, budget, n_steps, sc.head,
+                                        until=j * per)
+        times.append(float(np.asarray(state.d.time[lane])))
         qs.append(np.asarray(state.d.qpos[lane]))
         vs.append(np.asarray(state.d.qvel[lane]))
         samples.append(take(state.last))
         if progress and len(samples) % 100 == 0:
-            print(f"replay: {done}/{n_steps} steps", flush=True)
+            print(f"replay: {min(j * every, n_steps)}/{n_steps} steps of time", flush=True)
     res = batch_mod.chunk_finish(sc.static, state, sc.torso)
-    # sample j >= 1: the state after block j (qpos, qvel) and that block's last step (the
-    # rest); sample 0 is the initial state, shown with the first step's forces
+    # sample j >= 1: the state when the clock passed frame j (qpos, qvel, time) and the last
+    # step taken then (the rest); sample 0 is the initial state, shown with the first frame's
+    # forces
     traj = {k: np.stack([getattr(s, k) for s in samples]) for k in samples[0]._fields}
-    out = {"time_s": np.concatenate([[0.0], traj["time_s"] + dt]),
-           "qpos": np.stack(qs), "qvel": np.stack(vs)}
+    out = {"time_s": np.asarray(times), "qpos": np.stack(qs), "qvel": np.stack(vs)}
     for k in traj:
         if k not in out:
             out[k] = np.concatenate([traj[k][:1], traj[k]])
