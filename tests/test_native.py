@@ -116,7 +116,7 @@ def test_native_matches_cstepper_float64(floor_model, platform_model, tmp_path):
     """Contacts of every kind (platform, floor, wall, railing, self-contact), a push and a
     set-up drive: native and CStepper agree to QPOS_TOL_C over 0.2 s."""
     n = int(round(0.2 / floor_model.dt))
-    static = dynamics.static_of(platform_model)
+    static = dynamics.static_of(platform_model, adaptive=False)
     torso = platform_model.segment_index("upper_torso")
     dof = {name: i for i, name in enumerate(platform_model.dof_names)}
     # A: standing on the platform, pushed forward, right arm driven up, left knee bent
@@ -178,6 +178,7 @@ def test_native_matches_mjx_float32(floor_model):
     sweep reports."""
     model = floor_model
     static = dynamics.static_of(model)
+    fixed = dynamics.static_of(model, adaptive=False)
     head, torso = model.segment_index("head"), model.segment_index("upper_torso")
     params = dynamics.default_params(model)
     rng = np.random.default_rng(11)
@@ -192,15 +193,19 @@ def test_native_matches_mjx_float32(floor_model):
     q0 = model.standing_qpos()
     inputs = _stack(*[_inputs(model, q0, v, params, settle=True) for v in cases])
     res_n = native.rollouts_native(static, model, inputs, n, head, torso)
-    nb = native.NativeBatch(static, model, inputs, head)
+    # the early trajectories on the same fixed steps (the adaptive engines are compared by
+    # what they report, below)
+    nb = native.NativeBatch(fixed, model, inputs, head)
     early = int(round(0.1 / model.dt)) // TEST_EVERY
     q_early = []
     for _ in range(early):
         q_early.append(nb.qpos)
         nb.step(TEST_EVERY, record=False)
     for i, v in enumerate(cases):
-        res_j, traj = rollout.simulate(model, q0, v, params, dynamics.no_controls(),
-                                       TEST_DURATION_S, every=TEST_EVERY, settle=True)
+        res_j, _ = rollout.simulate(model, q0, v, params, dynamics.no_controls(),
+                                    TEST_DURATION_S, every=TEST_EVERY, settle=True)
+        _, traj = rollout.simulate(model, q0, v, params, dynamics.no_controls(),
+                                   0.1, every=TEST_EVERY, settle=True, static=fixed)
         qj = np.asarray(traj.qpos, float)[:early]
         assert np.abs(qj - np.array(q_early)[:, i]).max() < 1e-4
         pj, pn = float(res_j["peak_force"][head]), float(res_n["peak_force"][i, head])
@@ -222,7 +227,8 @@ def test_lanes_with_different_statures(tmp_path):
                          dict(stature_m=1.95, mass_kg=100.0, push_force_N=300.0, push_t0_s=0.0,
                               push_duration_s=0.1, pitch_deg=3.0)])
     inputs = sc.inputs(rows)
-    errs, _, _ = _compare_with_cstepper(sc.model, sc.static, inputs, 100, sc.head, tmp_path)
+    errs, _, _ = _compare_with_cstepper(sc.model, sc.static._replace(adaptive=False), inputs,
+                                        100, sc.head, tmp_path)
     assert errs.max() < QPOS_TOL_C, errs
     n = 600
     both = native.rollouts_native(sc.static, sc.model, inputs, n, sc.head, sc.torso)
@@ -277,7 +283,8 @@ def test_native_sweep_table_and_its_replay_are_exact(tmp_path):
     rp = replay(table, 4, every=7)
     assert rp.exact, rp.mismatches
     assert np.float32(rp.traj["qpos"][-1][0]) == df.iloc[4]["final.root.x_m"]
-    assert rp.traj["time_s"][-1] == pytest.approx(0.6, abs=1e-9)
+    dt = 2.0 ** -11
+    assert rp.traj["time_s"][-1] == pytest.approx(round(0.6 / dt) * dt, abs=1e-9)
 
 
 def _lane_spec(model):

@@ -189,17 +189,21 @@ def clock_results(clock: stepping.Clock) -> dict:
 def rollout(static: Static, mx: mjx.Model, inp: FallInputs, n_steps: int, record_every: int,
             head: int, torso: int):
     """One fall.  Returns (results dict, trajectory or None): with ``record_every`` the
-    trajectory holds, for every ``record_every`` largest steps of time, the last accepted step
-    at that time (its sample: pre-step state); the fall is stepped exactly as without it."""
+    trajectory holds, for each block of ``record_every`` largest steps of time, the sample of
+    the block's first attempted step (its pre-step state and forces: the state at the block's
+    start, on fixed steps exactly at j * record_every steps); the fall is stepped exactly as
+    without it."""
     state = start(static, mx, inp, head)
     budget = attempt_budget(n_steps)
     if not record_every:
         return finish(static, advance(static, mx, inp, state, budget, n_steps, head), torso), None
     per = record_every * 2 ** static.n_levels
+    one = _stepper(static, with_body(mx, inp.body), inp, head, end_ticks(static, n_steps))
 
     def block(s, j):
+        s, sample, _ = one(s)
         s = advance(static, mx, inp, s, budget, n_steps, head, until=(j + 1) * per)
-        return s, s.last
+        return s, sample
     state, traj = jax.lax.scan(block, state, jnp.arange(n_steps // record_every, dtype=jnp.int32))
     state = advance(static, mx, inp, state, budget, n_steps, head)
     return finish(static, state, torso), traj

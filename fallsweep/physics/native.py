@@ -383,7 +383,7 @@ class NativeBatch:
         self._mptr = (ctypes.c_void_p * self.n)(*[m._address for m in self.models])
         self._dptr = (ctypes.c_void_p * self.n)(*[d._address for d in self.datas])
 
-    def step(self, n_steps: int, end_ticks: int, record: bool = True):
+    def step(self, n_steps: int, end_ticks: int = 2 ** 62, record: bool = True):
         """Advance every lane by up to ``n_steps`` accepted steps, none past ``end_ticks``;
         returns the (B, n_steps, R) float32 per-step record (pre-step state, fields R_FIELDS;
         ticks = -1 where a lane was already at its end) or None."""

@@ -4,8 +4,9 @@ The forces come from the very function the MJX path uses (fallsweep.physics.dyna
 applied_forces, jitted once per model on the CPU), so a disagreement between the engines is a
 disagreement of the dynamics, not of two copies of the laws.  Order per step as in
 ``dynamics.mjx_step``: mj_fwdPosition -> mj_fwdVelocity -> forces -> mj_fwdActuation ->
-mj_fwdAcceleration -> the same linearly implicit Euler step (dynamics module docstring) with
-mj_fullM and mj_integratePos.
+mj_fwdAcceleration -> the same linearly implicit theta step (dynamics module docstring) with
+mj_fullM and mj_integratePos, on fixed steps (``Static.adaptive = False``: every step
+``Static.dt``; the adaptive clock is stepping's, tested engine against engine).
 """
 
 from __future__ import annotations
@@ -33,11 +34,15 @@ class CStepper:
         self.m = model.mj_model
         self.d = mujoco.MjData(self.m)
         self.params, self.ctrl, self.static = params, ctrl, static
+        if static.adaptive:
+            raise ValueError("CStepper steps fixed steps: pass a Static with adaptive=False")
         self.fn = _forces_fn(static)
         self.last = None
+        self.ticks = 0
 
     def reset(self, qpos, qvel):
         mujoco.mj_resetData(self.m, self.d)
+        self.ticks = 0
         self.d.qpos[:] = qpos
         self.d.qvel[:] = qvel
 
@@ -47,20 +52,22 @@ class CStepper:
         mujoco.mj_fwdVelocity(m, d)
         qfrc, xfrc, out, K, C = self.fn(self.params, self.ctrl, d.time, d.qpos, d.qvel, d.geom_xpos,
                                         d.geom_xmat, m.geom_size, m.body_mass, d.xpos, d.xmat,
-                                        d.xipos, d.cvel, d.subtree_com, d.cdof, m.opt.timestep)
+                                        d.xipos, d.cvel, d.subtree_com, d.cdof, self.ticks)
         d.qfrc_applied[:] = np.asarray(qfrc)
         d.xfrc_applied[:] = np.asarray(xfrc)
         mujoco.mj_fwdActuation(m, d)
         mujoco.mj_fwdAcceleration(m, d)
-        dt = m.opt.timestep
+        h, th = self.static.dt, self.static.theta
         K, C = np.asarray(K, float), np.asarray(C, float)
         M = np.zeros((m.nv, m.nv))
         mujoco.mj_fullM(m, d, M)
-        M += np.diag(dt * m.dof_damping) + dt * C + dt * dt * K
-        qacc = np.linalg.solve(M, d.qfrc_smooth - dt * (K @ d.qvel))
+        M += np.diag(th * h * m.dof_damping) + th * h * C + (th * h) ** 2 * K
+        qacc = np.linalg.solve(M, d.qfrc_smooth - th * h * (K @ d.qvel))
         d.qacc[:] = qacc
-        d.qvel[:] = d.qvel + dt * qacc
-        mujoco.mj_integratePos(m, d.qpos, d.qvel, dt)
-        d.time += dt
+        v_th = d.qvel + th * h * qacc
+        d.qvel[:] = d.qvel + h * qacc
+        mujoco.mj_integratePos(m, d.qpos, v_th, h)
+        self.ticks += 1
+        d.time = self.ticks * h
         self.last = out
         return out

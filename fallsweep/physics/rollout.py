@@ -26,11 +26,13 @@ def model_body_fields(model) -> BodyFields:
 
 
 def simulate(model, qpos, qvel, params: PhysicsParams, ctrl: Controls, duration_s: float,
-             every: int = 1, mx: mjx.Model | None = None, settle: bool = False):
+             every: int = 1, mx: mjx.Model | None = None, settle: bool = False, static=None):
     """Simulate one fall of ``model`` from (qpos, qvel) for ``duration_s``.
 
-    Returns (results dict of the online reductions, TrajectorySample with a leading time axis,
-    sampled every ``every`` steps).  ``settle`` lowers the body onto its start surface first."""
+    Returns (results dict of the online reductions, TrajectorySample with a leading time axis:
+    for every ``every`` largest steps of time, the last step taken by then; on fixed steps,
+    every ``every`` steps).  ``settle`` lowers the body onto its start surface first;
+    ``static``: the stepping (default ``static_of(model)``, adaptive)."""
     mx = put(model) if mx is None else mx
     n = int(round(duration_s / model.dt))
     n = (n // every) * every
@@ -38,4 +40,5 @@ def simulate(model, qpos, qvel, params: PhysicsParams, ctrl: Controls, duration_
                      start_z=model.environment.standing_height_m, settle=float(settle),
                      ctrl=ctrl, params=params, body=model_body_fields(model))
     head, torso = model.segment_index("head"), model.segment_index("upper_torso")
-    return rollout_recorded(static_of(model), mx, canonical(inp), n, every, head, torso)
+    static = static_of(model) if static is None else static
+    return rollout_recorded(static, mx, canonical(inp), n, every, head, torso)
