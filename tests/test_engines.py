@@ -31,7 +31,7 @@ def _forces_at(model, qpos, qvel, params):
     return dynamics.applied_forces(st, dynamics.canonical(params), dynamics.no_controls(), 0.0,
                                    d.qpos, d.qvel, d.geom_xpos, d.geom_xmat, m.geom_size,
                                    m.body_mass, d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com,
-                                   d.cdof, m.opt.timestep)
+                                   d.cdof)
 
 
 def test_standing_is_in_equilibrium_at_t0(floor_model):
@@ -54,10 +54,12 @@ def test_mjx_matches_mujoco_c_over_short_horizon(floor_model):
     qvel = np.zeros(32)
     qvel[6:] = rng.normal(0, 0.5, 26)
     qvel[4] = -0.8
-    _, traj = _sim(model, qpos, qvel, params)
-    st = CStepper(model, dynamics.canonical(params), dynamics.no_controls(), dynamics.static_of(model))
+    fixed = dynamics.static_of(model, adaptive=False)
+    _, traj = rollout.simulate(model, qpos, qvel, params, dynamics.no_controls(), 0.1,
+                               every=TEST_EVERY, static=fixed)
+    st = CStepper(model, dynamics.canonical(params), dynamics.no_controls(), fixed)
     st.reset(qpos, qvel)
-    n_cmp = int(0.1 / model.dt)                         # 100 ms, 200 steps
+    n_cmp = (int(round(0.1 / model.dt)) // TEST_EVERY) * TEST_EVERY   # 100 ms, 200 steps
     qs = []
     for k in range(n_cmp):
         if k % TEST_EVERY == 0:

@@ -55,6 +55,7 @@ import pickle, sys
 import jax, jax.numpy as jnp, numpy as np
 assert jax.config.jax_enable_x64
 from fallsweep.body.contacts import DAMPING_CAP
+from fallsweep.physics.stepping import FRICTION_DT_S
 from fallsweep.physics import contact, dynamics, passive, reductions
 job = pickle.load(open(sys.argv[1], "rb"))
 static = job["static"]
@@ -64,7 +65,7 @@ def one(params, ctrl, k):
     qfrc, xfrc, out, K, C = dynamics.applied_forces(
         static, params, ctrl, k["time"], k["qpos"], k["qvel"], k["geom_xpos"], k["geom_xmat"],
         k["geom_size"], k["body_mass"], k["xpos"], k["xmat"], k["xipos"], k["cvel"],
-        k["subtree_com"], k["cdof"], k["dt"])
+        k["subtree_com"], k["cdof"])
     com_vel, ang_vel = reductions.segment_velocities(k["cvel"][b], k["xipos"][b],
                                                      k["subtree_com"][1])
     a_lo, a_hi, u_lo, u_hi, _ = passive._stop_terms(k["qpos"][7:], params.law)
@@ -75,7 +76,7 @@ def one(params, ctrl, k):
     v = contact.point_velocity(k["cvel"][b], k["subtree_com"][1], p)
     fn = contact.normal_force(-low, -v[:, 2], params.env_law, jnp.inf)
     speed = jnp.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2 + contact.V_EPS ** 2)
-    viscous = params.env_law.mu * fn / speed > DAMPING_CAP * k["body_mass"][b] / k["dt"]
+    viscous = params.env_law.mu * fn / speed > DAMPING_CAP * k["body_mass"][b] / FRICTION_DT_S
     return dict(qfrc=qfrc, xfrc=xfrc, K=K, C=C, out=out._asdict(), com_vel=com_vel,
                 ang_vel=ang_vel, a_lo=a_lo, a_hi=a_hi, u_lo=u_lo, u_hi=u_hi,
                 floor_fn=fn, floor_depth=-low, floor_viscous=viscous)
@@ -211,8 +212,11 @@ def _cases(model):
                           drive_kd=base.drive_kd * rng.uniform(0.5, 2, 26))
         add("servo", _airborne(model, rng, hinge), _qvel(rng, 1.0), t, p, ctrl)
     # push: inside its window (three segments, points off the proximal joint) and outside
+    # (the push switches on clock ticks, stepping.event_tick: t0 and the duration on ticks)
+    q = dynamics.static_of(model).quantum
     for i in range(4):
         t0, dur = rng.uniform(0.0, 0.2), rng.uniform(0.01, 0.2)
+        t0, dur = round(t0 / q) * q, round(dur / q) * q
         t = (t0, t0 + 0.5 * dur, t0 + 0.99 * dur, t0 + dur)[i]     # the last one: off
         ctrl = ctrl0._replace(push_segment=np.asarray(rng.integers(0, G), np.int32),
                               push_force_N=rng.normal(0, 300, 3),

@@ -91,6 +91,16 @@ def single(push_table):
     return sc, mx, samples, batched, res, traj
 
 
+@pytest.fixture(scope="module")
+def single_fixed(single):
+    """The same fall on fixed steps, every step recorded (the reductions fold every step)."""
+    sc, mx, samples, _, _, _ = single
+    one = jax.tree_util.tree_map(lambda a: a[2], sc.inputs(samples.iloc[:4]))
+    res, traj = rollout_recorded(sc.static._replace(adaptive=False), mx, one, N_STEPS, 1,
+                                 sc.head, sc.torso)
+    return sc, res, traj
+
+
 def test_batched_lanes_are_independent(single):
     sc, mx, samples, batched, _, _ = single
     alone = sc.inputs(pd.concat([samples.iloc[[2]]] * 4, ignore_index=True))
@@ -125,8 +135,8 @@ def _hic_brute(a_g, dt, n_max):
     return best
 
 
-def test_online_reductions_equal_trajectory_reductions(single):
-    sc, _, _, _, res, tr = single
+def test_online_reductions_equal_trajectory_reductions(single_fixed):
+    sc, res, tr = single_fixed
     dt = sc.model.dt
     f = np.asarray(tr.env_force_N, float)
     t = np.asarray(tr.time_s, float)
