@@ -86,7 +86,7 @@ from fallsweep.body.segments import SEGMENTS
 from fallsweep.errors import InputError, allowed as _allowed, check_number as _check_number
 from fallsweep.errors import fail as _fail, key_text as _key_text, num as _num, plain as _plain
 from fallsweep.errors import show as _show, suggest as _suggest
-from fallsweep.physics import stepping
+from fallsweep.physics import scheme as stepping
 from fallsweep.space import (MAX_FALLS, MODE_INACTIVE, NORMAL_SD_MARGIN, PARAMETER_FAMILIES,
                              PARAMETERS, Param, check_value, flatten_space, parameter, spec_kind,
                              spec_support, validate_space)

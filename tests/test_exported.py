@@ -40,7 +40,9 @@ if sys.argv[2] == "oracle":        # the direct-jit programs of the same bodies,
     adv = jax.jit(batch.advance_batch, static_argnames=("static", "head"), donate_argnums=(2,))
     fin = jax.jit(batch.finish_batch, static_argnames=("static", "torso"))
     st = start(mx, inp, static=sc.static, head=sc.head)
-    st = adv(mx, inp, st, jax.numpy.int32(40), static=sc.static, head=sc.head)
+    i32 = jax.numpy.int32
+    st = adv(mx, inp, st, i32(batch.attempt_budget(40)), i32(40), i32(40 * 2 ** sc.static.n_levels),
+             static=sc.static, head=sc.head)
     ref = fin(st, static=sc.static, torso=sc.torso)
     out["equal"] = sorted(k for k in ref if np.asarray(ref[k]).tobytes() == res[k].tobytes())
     out["keys"] = sorted(ref)

@@ -207,7 +207,7 @@ def test_inverse_search_refuses_a_mode_typo_before_simulating(monkeypatch):
 # --------------------------------------------------------------------------------------------
 
 def _carry(**kw):
-    c = R.init(R.hic_windows(5e-4)[1])
+    c = R.init(R.Grid(quantum=5e-4, fine=1, n_fine=8, coarse=1, n_coarse=72, per_step=1))
     base = dict(step=jnp.asarray(2000, jnp.int32), last_moving=jnp.float32(1.0),
                 max_speed=jnp.float32(9.0))
     base.update(kw)

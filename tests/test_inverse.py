@@ -5,7 +5,7 @@ from a known initial condition, the search recovers the mode and brackets the pa
 Its parts have their own files: test_proposal.py, test_posterior.py, test_case.py; the mode
 rules are tested in test_space.py.
 
-Engine searches share one compiled program: 2.0 s falls (4000 steps of 0.5 ms) from a 1 m
+Engine searches share one compiled program: 2.0 s falls (4096 largest steps of 2^-11 s) from a 1 m
 platform in batches of 32.  Everything else runs on a synthetic forward model (``fake_evaluate``
 monkeypatched over fallsweep.inverse.search.evaluate), so it simulates nothing."""
 
@@ -23,7 +23,7 @@ from fallsweep.inverse import search as S
 from fallsweep.inverse.discrepancy import MISSING_TERM, categorical_penalty, discrepancy
 from fallsweep.inverse.observation import Observation, mirror_segment
 
-N_STEPS = 4000
+N_STEPS = 4096      # 2.0 s of the largest step, 2^-11 s
 BATCH = 32
 BUDGET = 96                      # 3 CEM rounds of one batch each
 MATCH_DISTANCE_M = 0.3           # best match's landmarks within this of the observed ones

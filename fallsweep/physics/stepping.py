@@ -36,46 +36,10 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-#: Step levels below dt_max: the finest step is dt_max / 64 (7.6 us at the default 0.49 ms).
-LEVELS = 6
-#: The default maximum step: 2^-11 s = 0.488 ms (within 3 % of the earlier fixed 0.5 ms; a power
-#: of two so that the tick of 7.63 us and every step are exact binary fractions of a second).
-DT_MAX_S = 2.0 ** -11
-#: Allowed maximum steps (s): below 0.12 ms the adaptive scheme gains nothing; above 1 ms the
-#: coarse level under-resolves the swing of the limbs in flight (docs/decisions.md T5).
-DT_MAX_RANGE_S = (1.0e-4, 1.0e-3)
-#: Default local error tolerance (m, or rad at 1 m): bench/convergence.py.
-TOLERANCE_M = 3.0e-7
-#: looser tolerances move the head peak of the 6 m platform fall by more than 2 % (1e-6: +3.2 %;
-#: bench/RESULTS.md)
-TOLERANCE_RANGE_M = (1.0e-9, 3.0e-7)
-#: fixed steps (scheme = "fixed", references): at most 20 us (head peak within 0.5 % of the
-#: extrapolated limit in scenario 4; 18 % low at 0.49 ms)
-FIXED_DT_RANGE_S = (1.0e-6, 2.0e-5)
-#: theta of the linearly implicit step (1/2: average acceleration, second order, no numerical
-#: damping; 1: the earlier backward-Euler-like step).
-THETA = 0.5
-SAFETY = 0.9
-#: coarsen when doubling the step (error x 8) would still keep e <= SAFETY x tol
-COARSEN = SAFETY / 8.0
-#: the reference step of the explicit friction's viscous cap (DAMPING_CAP m / FRICTION_DT_S):
-#: a constant of the friction law, not the step taken, so the law does not change with the step
-FRICTION_DT_S = 5.0e-4
-
-
-#: the step during environment impacts (contact.ContactOutput.impact): the scheme's linearly
-#: implicit step uses an approximate Jacobian (normal contact stiffness and damping, hard stops;
-#: not the joint laws' elasticity nor the contact geometry), so it converges at first order in
-#: impacts whatever the error estimate says; 2^-16 s keeps the head peak and HIC15 of the
-#: reference falls within 1 % of the extrapolated limit (bench/RESULTS.md)
-IMPACT_DT_S = 2.0 ** -16
-#: an approaching segment within IMPACT_HORIZON largest steps of a surface refines first
-IMPACT_HORIZON = 1.5
-
-
-def impact_level(dt_max: float, levels: int) -> int:
-    """The level whose step is at most IMPACT_DT_S."""
-    return int(min(levels, max(0, math.ceil(math.log2(dt_max / IMPACT_DT_S) - 1e-9))))
+from fallsweep.physics.scheme import (COARSEN, DT_MAX_RANGE_S, DT_MAX_S, FIXED_DT_RANGE_S,  # noqa: F401
+                                      FRICTION_DT_S, IMPACT_DT_S, IMPACT_HORIZON, LEVELS,
+                                      SAFETY, THETA, TOLERANCE_M, TOLERANCE_RANGE_M,
+                                      impact_level)
 
 
 class Clock(NamedTuple):
