@@ -80,9 +80,15 @@ def reference_falls():
     return falls
 
 
+#: tolerance of the adaptive runs (None: the default, stepping.TOLERANCE_M)
+TOLERANCE = None
+
+
 def _run(cfg_path, overrides, n, scheme, dt, threads=None):
     ov = [f"n_samples={n}", f"chunk_size={n}", "backend=native", f"simulation.scheme={scheme}",
           f"simulation.dt_s={dt}"] + list(overrides)
+    if scheme == "adaptive" and TOLERANCE is not None:
+        ov.append(f"simulation.tolerance_m={TOLERANCE}")
     if n == 1:
         ov.append("plan=grid")
     cfg = load_config(cfg_path, ov)
@@ -160,21 +166,49 @@ def _dist(df: pd.DataFrame) -> dict:
                 steps=q("steps.accepted"), rejected=q("steps.rejected"))
 
 
-def distributions(n: int) -> dict:
+def distributions(n: int, second_reference: bool = False, tables_dir=None) -> dict:
+    """Adaptive against fixed 2^-16 s on the 6 m sweep; with ``second_reference`` also fixed
+    2^-17 s against 2^-16 s: the two references differ only by the step, so what they differ
+    by is the chaos of the rest positions (the spread a distribution check cannot beat), and
+    the per-fall label agreement says how many falls are chaotic."""
     p = CONFIG_DIR / "height_unbalanced.toml"
     ov = ["environment.platform_height_m=6.0", "simulation.duration_s=3.0"]
     a, ta = _run(p, ov, n, "adaptive", stepping.DT_MAX_S)
     r, tr = _run(p, ov, n, "fixed", H16)
     out = dict(adaptive=_dist(a), reference=_dist(r), wall_s=dict(adaptive=ta, fixed_h16=tr))
-    A, R = out["adaptive"], out["reference"]
-    err = {}
-    for c in ("landing_m", "final_pelvis_m", "head_peak_kN"):
-        err[c] = {k: _rel(A[c][k], R[c][k]) for k in A[c]}
-    labs = set(A["labels"]) | set(R["labels"])
-    out["quantile_err_pct"] = err
-    out["label_diff_pp"] = {k: 100 * (A["labels"].get(k, 0) - R["labels"].get(k, 0)) for k in labs}
-    print(f"distributions ({n} falls, 6 m): quantile errors {json.dumps(err)}; label differences "
-          f"(pp) {out['label_diff_pp']}", flush=True)
+    tabs = {"adaptive": a, "fixed_h16": r}
+
+    def compare(A, R):
+        err = {c: {k: _rel(A[c][k], R[c][k]) for k in A[c]}
+               for c in ("landing_m", "final_pelvis_m", "head_peak_kN")}
+        labs = set(A["labels"]) | set(R["labels"])
+        return err, {k: 100 * (A["labels"].get(k, 0) - R["labels"].get(k, 0)) for k in labs}
+
+    out["quantile_err_pct"], out["label_diff_pp"] = compare(out["adaptive"], out["reference"])
+    out["label_agreement_per_fall"] = float((a["final.label"] == r["final.label"]).mean())
+    if second_reference:
+        r2, t2 = _run(p, ov, n, "fixed", H17)
+        tabs["fixed_h17"] = r2
+        out["reference_h17"] = _dist(r2)
+        out["wall_s"]["fixed_h17"] = t2
+        out["ref_quantile_diff_pct"], out["ref_label_diff_pp"] = compare(out["reference_h17"],
+                                                                         out["reference"])
+        out["ref_label_agreement_per_fall"] = float((r2["final.label"] == r["final.label"]).mean())
+    if tables_dir is not None:
+        cols = ["sample_id", "status", "final.label", "landing.pelvis.distance_m",
+                "final.pelvis.distance_m", "injury.head.peak_force_N", "injury.hic15",
+                "steps.accepted", "steps.rejected"]
+        for name, df in tabs.items():
+            df[[c for c in cols if c in df.columns]].to_csv(Path(tables_dir) / f"dist_{name}.csv",
+                                                            index=False)
+    print(f"distributions ({n} falls, 6 m): quantile errors {json.dumps(out['quantile_err_pct'])}; "
+          f"label differences (pp) {out['label_diff_pp']}; per-fall label agreement "
+          f"{out['label_agreement_per_fall']:.3f}", flush=True)
+    if second_reference:
+        print(f"references 2^-17 vs 2^-16: quantile differences "
+              f"{json.dumps(out['ref_quantile_diff_pct'])}; label differences (pp) "
+              f"{out['ref_label_diff_pp']}; per-fall label agreement "
+              f"{out['ref_label_agreement_per_fall']:.3f}", flush=True)
     return out
 
 
@@ -198,17 +232,24 @@ def main(argv=None):
     ap.add_argument("--n-dist", type=int, default=256)
     ap.add_argument("--n-cost", type=int, default=256)
     ap.add_argument("--skip", default="", help="comma list of parts to skip: falls,dist,cost")
+    ap.add_argument("--second-reference", action="store_true",
+                    help="distributions: also fixed 2^-17 s against 2^-16 s (the chaos spread)")
+    ap.add_argument("--tables-dir", default=None, help="write the distribution tables there")
+    ap.add_argument("--tolerance", type=float, default=None,
+                    help="tolerance of the adaptive runs (default: stepping.TOLERANCE_M)")
     a = ap.parse_args(argv)
+    global TOLERANCE
+    TOLERANCE = a.tolerance
     skip = set(filter(None, a.skip.split(",")))
     res = dict(date=time.strftime("%Y-%m-%d"), machine=f"{os.cpu_count()} CPUs",
-               tolerance_m=stepping.TOLERANCE_M, dt_max_s=stepping.DT_MAX_S)
+               tolerance_m=a.tolerance or stepping.TOLERANCE_M, dt_max_s=stepping.DT_MAX_S)
     if "falls" not in skip:
         res["falls"] = per_fall()
     if "cost" not in skip:
         res["cost"] = cost(a.n_cost)
         print("cost:", json.dumps(res["cost"]), flush=True)
     if "dist" not in skip:
-        res["distributions"] = distributions(a.n_dist)
+        res["distributions"] = distributions(a.n_dist, a.second_reference, a.tables_dir)
     Path(a.out).write_text(json.dumps(res, indent=1, default=float))
     print(f"wrote {a.out}")
 
