@@ -109,23 +109,13 @@ def agreement(res_a, res_b, head):
 
 
 def mjx_float64(sc, mx64, inputs, n_steps):
-    """The MJX step (dynamics.mjx_step) in float64 on the same falls: head-peak environment
-    force and final segment positions (no reductions; batch.rollouts' carry is float32)."""
-    import jax.numpy as jnp
-    from fallsweep.physics.batch import initial_data, with_body
-    from fallsweep.physics.dynamics import mjx_step
-    b = jnp.asarray(sc.static.body_ids)
+    """The MJX fall (batch.rollout: the adaptive step and the reductions) in float64 on the
+    same falls: head-peak environment force and final segment positions."""
+    from fallsweep.physics.batch import rollout
 
     def one(inp):
-        m = with_body(mx64, inp.body)
-        d = initial_data(sc.static, m, inp)
-
-        def f(carry, _):
-            d, pk = carry
-            d, out = mjx_step(sc.static, m, d, inp.params, inp.ctrl)
-            return (d, jnp.maximum(pk, out.env_force_N)), None
-        (d, pk), _ = jax.lax.scan(f, (d, jnp.zeros(15, jnp.float64)), None, length=n_steps)
-        return dict(peak_force=pk, xipos=d.xipos[b])
+        res, _ = rollout(sc.static, mx64, inp, n_steps, 0, sc.head, sc.torso)
+        return dict(peak_force=res["peak_force"], xipos=res["xipos"])
 
     assert jax.config.jax_enable_x64
     f64 = lambda a: (np.asarray(a, np.float64) if np.issubdtype(np.asarray(a).dtype, np.floating)

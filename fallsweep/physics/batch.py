@@ -128,7 +128,7 @@ def start(static: Static, mx: mjx.Model, inp: FallInputs, head: int) -> State:
     """The state of one fall at t = 0 (``last`` holds zeros of a sample's shape)."""
     mx = with_body(mx, inp.body)
     d0 = initial_data(static, mx, inp)
-    c0 = red.init(red.grid_of(static))
+    c0 = red.init(red.grid_of(static), d0.qpos.dtype)
     clock = stepping.start_clock(d0.qvel.shape[0], static.n_levels, d0.qvel.dtype)
     return State(d0, clock, c0, empty_sample(static, d0))
 

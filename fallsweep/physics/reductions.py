@@ -141,11 +141,11 @@ def _ring_push(ring, k_next, I0, a_g, ticks_prev, ticks, every: int, per_step: i
     ``a_g`` over the step).  Returns (ring, next grid point)."""
     dtype = ring.dtype
     m = min(ring.shape[0], -(-per_step // every) + 1)
-    k = k_next + jnp.arange(m)
+    k = k_next + jnp.arange(m, dtype=jnp.int32)
     tk = k * every
     ok = (tk <= ticks) & (tk > ticks_prev)
     cand = I0 + a_g * ((tk - ticks_prev).astype(dtype) * q)
-    count = jnp.sum(ok.astype(jnp.int32))
+    count = jnp.sum(ok, dtype=jnp.int32)
     ext = jnp.concatenate([ring, cand])
     ring = jax.lax.dynamic_slice(ext, (count,), (ring.shape[0],))
     return ring, k_next + count
@@ -167,7 +167,7 @@ def hic_fold(c, a_g, ticks, grid: Grid):
     hic15, hic36 = c.hic15, c.hic36
     for r, k_next, every in ((ring, kf, grid.fine), (ring_c, kc, grid.coarse)):
         n = r.shape[0]
-        j = jnp.arange(n, 0, -1)                       # r[i]: grid point k_next - j[i]
+        j = jnp.arange(n, 0, -1, dtype=jnp.int32)      # r[i]: grid point k_next - j[i]
         k0 = k_next - j
         width = (ticks - k0 * every).astype(dtype) * q
         valid = (k0 >= 0) & (width > 0)
