@@ -90,24 +90,26 @@ VALIDATION: dict[str, Any] = {
     "seed_model": "Pascoletti G, Catelani D, Conti P, Cianetti F, Zanetti EM (2019) "
                   "A multibody simulation of a human fall: model creation and validation. "
                   "Procedia Structural Integrity 24:337-348",
-    "source": "bench/RESULTS.md, section 'validation --full, 2026-12-13'; docs/decisions.md, "
-              "section Validation (V1, V2) and I7; README.md 'Reading the numbers'",
-    "run": "fallsweep validate --full: 16 falls per scenario, 2.0 s, dt 0.5 ms, CPU, 2026-12-13",
+    "source": "bench/RESULTS.md, section 'Converged stepping (issue 15)', 2026-12-16; "
+              "docs/decisions.md, sections Validation (V1, V2), Time stepping (T1-T7) and I7; "
+              "README.md 'Reading the numbers'",
+    "run": "fallsweep validate --full --backend native: 16 falls per scenario, 2.0 s, adaptive "
+           "step, CPU, 2026-12-16",
     "table6_source": "seed Table 6; experiment: Hajiaghamemar et al. (2015) Ann Biomed Eng "
                      "43:2143 (Hybrid III standing falls), mean +- SD",
     # scenario, description, experiment kN, experiment SD kN, seed model kN,
     # fallsweep mean kN, error % of fallsweep vs experiment, within 1 SD of the experiment
     "table6": (
-        (1, "backward, hip flexion", 22.8, 2.1, 22.9, 18.4, -19.3, False),
-        (2, "backward, no hip flexion", 14.9, 4.6, 14.83, 20.6, 38.0, False),
-        (3, "forward, knee flexion", 20.3, 3.7, 21.46, 17.8, -12.5, True),
-        (4, "forward, no knee flexion", 21.6, 6.1, 24.0, 17.8, -17.4, True),
-        (5, "lateral, left upper arm deactivated", 17.1, 2.2, 18.6, 3.4, -80.3, False),
+        (1, "backward, hip flexion", 22.8, 2.1, 22.9, 18.9, -17.1, False),
+        (2, "backward, no hip flexion", 14.9, 4.6, 14.83, 22.4, 50.3, False),
+        (3, "forward, knee flexion", 20.3, 3.7, 21.46, 18.8, -7.3, True),
+        (4, "forward, no knee flexion", 21.6, 6.1, 24.0, 20.4, -5.8, True),
+        (5, "lateral, left upper arm deactivated", 17.1, 2.2, 18.6, 4.2, -75.4, False),
     ),
-    "mean_abs_error_pct": 33.5,
+    "mean_abs_error_pct": 31.2,
     "seed_mean_abs_error_pct": 5.3,
     "target_mean_abs_error_pct": 5.0,
-    "worst_error_pct": 80.3,
+    "worst_error_pct": 75.4,
     "seed_worst_error_pct": 11.0,
     "tuned": "One value was tuned against Table 6, once for all five scenarios: the floor of the "
              "experiments at 0.5 x the environment contact stiffness (decision V1)",
@@ -118,23 +120,22 @@ VALIDATION: dict[str, Any] = {
                 "limit (docs/decisions.md, Validation)",
     "head_drop": {"test": "49 CFR 572.32 head drop, 376 mm onto a rigid plate",
                   "peak_g": 240.0, "corridor_g": (225.0, 275.0), "passed": True},
-    "dt_ms": 0.5,
-    "dt_converged": False,
-    "dt_half_head_peak_change_pct": 7.4,
-    "dt_half_final_position_change_m": 0.063,
-    "dt_source": "bench/RESULTS.md 'validation --full, 2026-12-13' (scenario 4 nominal fall, "
-                 "dt 0.5 -> 0.25 ms)",
-    "head_peak_low_pct": 26.0,
-    "head_peak_low_source": "against a 16 us step, issue 15; README.md 'Reading the "
-                            "numbers' and docs/decisions.md I7",
-    "engines": "float64 MJX matches the native MuJoCo C backend to 5e-8 in head peak and "
-               "1.2e-7 m in final positions over whole 1.5 s falls; float32 MJX agrees on "
-               "distributions (mean head peak within 0.4 %, 98 % same status), not fall by "
-               "fall (README.md 'Reading the numbers', bench/RESULTS.md)",
-    "open_issues": "issue 15 (time step), issue 16 (upper torso as wide as the shoulders holds "
+    "dt_max_ms": 0.488,
+    "dt_converged": True,
+    "impact_step_us": 15.3,
+    "convergence_head_peak_pct": 1.4,
+    "convergence_final_position_m": 0.02,
+    "dt_source": "bench/RESULTS.md 'Converged stepping (issue 15)': six reference falls against "
+                 "fixed 15 and 7.6 us steps with Richardson extrapolation",
+    "old_step_low_pct": 26.0,
+    "engines": "float64 MJX and the native MuJoCo C backend take the same adaptive steps; on "
+               "256 quickstart falls float32 MJX and float64 native differ by a median 0.07 % "
+               "in head peak and 0.10 % in HIC15 (90th percentiles 0.9 %), the same posture "
+               "label for every fall (README.md 'Reading the numbers', bench/RESULTS.md)",
+    "open_issues": "issue 16 (upper torso as wide as the shoulders holds "
                    "the head off the floor in a lateral fall; one Hertz floor stiffness for "
                    "every segment makes hip forces several times the human ones)",
-    "height_falls": "falls from 3 m: peak head forces 55 and 158 kN, fatal by any threshold: "
+    "height_falls": "falls from 3 m: peak head forces 62 and 186 kN, fatal by any threshold: "
                     "the rigid-ellipsoid head has no skull compliance (bench/RESULTS.md)",
 }
 
@@ -537,13 +538,14 @@ def _model_section(cfg: Mapping | None = None) -> str:
            ".  What drives the gap: ", V["s5_cause"], "."),
         "<h3>Limitations that bear on this report</h3>",
         _ul([
-            f"Time step: the simulations use dt = {V['dt_ms']:g} ms"
+            f"Time step: converged.  Each fall takes adaptive steps of at most "
+            f"{V['dt_max_ms']:g} ms"
             + (f" (this run: {float(dt_run) * 1e3:g} ms)" if dt_run else "")
-            + f", which is not converged: halving it changes the peak head force by "
-              f"{V['dt_half_head_peak_change_pct']:+.1f} % and final segment positions by up "
-              f"to {V['dt_half_final_position_change_m'] * 100:.1f} cm ({V['dt_source']}); the "
-              f"peak head force at {V['dt_ms']:g} ms is about {V['head_peak_low_pct']:.0f} % low "
-              f"(source: {V['head_peak_low_source']}).",
+            + f", {V['impact_step_us']:g} us in impacts, under an error tolerance; head peak, "
+              f"HIC15 and impact speeds are within {V['convergence_head_peak_pct']:g} % of the "
+              f"converged limit and final positions within "
+              f"{V['convergence_final_position_m'] * 100:.0f} cm ({V['dt_source']}); the earlier "
+              f"fixed 0.5 ms step read head peaks up to about {V['old_step_low_pct']:.0f} % low.",
             "Peak head forces and the measures derived from them (HIC, accelerations) carry "
             "errors of tens of percent of either sign (Table 6 above) and the rigid-ellipsoid "
             "head has no skull compliance; " + V["height_falls"] + ".  Read them as orders of "

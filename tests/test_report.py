@@ -259,7 +259,7 @@ def test_fit_check_and_model_status(page, case_dir):
     # the validation numbers, from the one place they are kept
     V = R.VALIDATION
     assert f"{V['mean_abs_error_pct']:.1f} %" in text and f"{V['seed_mean_abs_error_pct']:.1f} %" in text
-    assert "not converged" in text and f"about {V['head_peak_low_pct']:.0f} % low" in text
+    assert "Time step: converged" in text and f"within {V['convergence_head_peak_pct']:g} %" in text
     s5 = tree.tables["table6"][5]
     assert s5[0]["text"] == "S5" and float(s5[6]["value"]) == V["table6"][4][6]
     assert "Pascoletti" in text and V["source"].split(",")[0] in text

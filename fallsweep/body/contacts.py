@@ -13,7 +13,8 @@ How it is applied (docs/decisions.md, C1-C4): fallsweep computes every contact i
 MuJoCo's own contact solver is switched off.  The normal force's stiffness and damping are
 integrated linearly implicitly by the engine (fallsweep.physics.dynamics), so Eq. (1) runs at
 the seed's C_max; two limits remain, both documented: the explicit friction's viscous
-coefficient is at most ``DAMPING_CAP * m / dt`` (m = segment or reduced pair mass), and the
+coefficient is at most ``DAMPING_CAP * m / 0.5 ms`` (m = segment or reduced pair mass; a
+constant of the law, fallsweep.physics.scheme.FRICTION_DT_S, decision T4), and the
 normal force never pulls (F_n >= 0).
 """
 
@@ -63,8 +64,8 @@ SELF_CONTACT = ContactLaw(K=1.0e3, e=1.1, C_max=1.0e4, d_max=1.0e-4, mu=0.3)
 #: mu = 0.5, dry friction of clothed skin on concrete/floor boards.
 ENVIRONMENT_CONTACT = ContactLaw(K=8.0e7, e=1.5, C_max=2.0e3, d_max=1.0e-3, mu=0.5)
 
-#: Fraction of the critical one-step damping m/dt allowed for the (explicit) friction term
-#: (numerical bound of the explicit integrator; decision C4).
+#: Fraction of the critical one-step damping m/dt allowed for the (explicit) friction term, dt
+#: the fixed reference step FRICTION_DT_S = 0.5 ms (decisions C4, T4).
 DAMPING_CAP = 0.5
 
 

@@ -1,11 +1,12 @@
 /* fallsweep native backend: the step of fallsweep.physics.dynamics.mjx_step in MuJoCo C, float64.
  *
  * One lane = one fall = one (mjModel, mjData) pair; lanes are advanced in parallel by pthreads.
- * Per step, exactly as dynamics.mjx_step / reference_c.CStepper:
+ * Per step, exactly as dynamics.mjx_step on the fall's adaptive clock (fallsweep.physics.stepping):
  *   mj_fwdPosition -> mj_fwdVelocity -> applied forces (passive laws with hard stops, servo drive,
  *   lock servo, contacts of fallsweep.physics.contact, push) -> mj_fwdActuation ->
- *   mj_fwdAcceleration -> (M + dt diag(damping) + dt C + dt^2 K) a = qfrc_smooth - dt K v ->
- *   v += dt a, mj_integratePos, time += dt.
+ *   mj_fwdAcceleration -> (M + th h diag(damping) + th h C + th^2 h^2 K) a = qfrc_smooth - th h K v
+ *   -> the error estimate and accept / reject (a rejected step re-solves with a smaller h) ->
+ *   mj_integratePos(q, v + th h a, h), v += h a, clock += h.
  * The laws are ports of fallsweep/physics/passive.py and contact.py; comments name the Python
  * function each block mirrors (tests/test_native_forces.py compares them function by function).
  * Every table (law coefficients, index maps) and every per-fall parameter comes from Python

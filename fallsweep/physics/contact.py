@@ -20,7 +20,7 @@ Geometry (shapes per fallsweep.body.environment):
 
 Law (seed Eq. 1): F_n = K g^e + STEP(g, 0, d_max, C_max) dg/dt, with F_n >= 0 (a contact never
 pulls), and regularised Coulomb friction
-F_t = -v_t min(mu F_n / sqrt(|v_t|^2 + v_eps^2), DAMPING_CAP m / dt), m the (reduced) mass of the
+F_t = -v_t min(mu F_n / sqrt(|v_t|^2 + v_eps^2), DAMPING_CAP m / FRICTION_DT_S), m the (reduced) mass of the
 pair (the cap keeps the explicit friction stable; docs/decisions.md C4).  The normal force's
 local stiffness dF/dg and damping are returned too (``lin_*``): the engine integrates them
 linearly implicitly (fallsweep.physics.dynamics), so Eq. (1) needs no stability cap.
@@ -211,7 +211,7 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
     c_cap_env = DAMPING_CAP * geom_mass / dt
     lin = []     # (point, normal, k, c) per environment contact kind
     impacts = []
-    emask = jnp.broadcast_to(jnp.asarray(env_mask, c.dtype), (G,)) > 0
+    emask = jnp.broadcast_to(jnp.asarray(env_mask), (G,)) > 0
 
     def env_contact(p, depth, n):
         v = point_velocity(cvel, subtree_com_root, p)

@@ -1,16 +1,19 @@
 """One time step of the passive human, shared by both engines.
 
-Integration: semi-implicit Euler, linearly implicit in the stiff terms.  With M the mass matrix,
-B the Table 4 joint damping plus the servo damping, K the local stiffness of the active hard stops
-plus the servo stiffness, and f all generalized forces at (q_n, v_n)::
+Integration (docs/decisions.md T1-T3): the linearly implicit theta method with theta = 1/2
+(average acceleration) on the fall's adaptive clock (fallsweep.physics.stepping).  With M the
+mass matrix, B the Table 4 joint damping plus the servo damping, K the local stiffness of the
+active hard stops plus the servo stiffness, f all generalized forces at (q_n, v_n, t_n) and h
+the step::
 
-    (M + dt B + dt^2 K) a = f - dt K v_n,   v_{n+1} = v_n + dt a,   q_{n+1} = q_n + dt v_{n+1}
+    (M + th h B + th^2 h^2 K) a = f - th h K v_n,  v_{n+1} = v_n + h a,  q_{n+1} = q_n + h (v_n + th h a)
 
-(MuJoCo's own Euler is the K = 0 case), where K and B also hold the contact normal forces of
-Eq. (1), linearised at the step: J_n^T diag(dF/dg) J_n and J_n^T diag(STEP(g) C_max) J_n, J_n the
-normal-direction Jacobian of each contact point.  So the seed's hard stops (torque x1000 within
-2 deg, 10,000 N m/deg) and contact damping (C_max = 1e4 N s/m) run at full strength, and
-head-first impacts at 8 m/s stay stable, without an explicit-stability limit on dt.
+(theta = 1 is the earlier backward-Euler-like step; MuJoCo's own Euler is theta = 1, K = 0),
+where K and B also hold the contact normal forces of Eq. (1), linearised at the step:
+J_n^T diag(dF/dg) J_n and J_n^T diag(STEP(g) C_max) J_n, J_n the normal-direction Jacobian of
+each contact point.  So the seed's hard stops (torque x1000 within 2 deg, 10,000 N m/deg) and
+contact damping (C_max = 1e4 N s/m) run at full strength without an explicit-stability limit on
+h; the step size is the clock's (error-controlled, 2^-16 s in impacts).
 
 ``applied_forces`` (pure JAX) turns a state into the generalized and Cartesian forces the seed's
 laws prescribe: passive joint torques with hard stops (seed Table 3, section 2.3), contact forces
@@ -20,7 +23,8 @@ MuJoCo's ``dof_damping``, integrated implicitly by the Euler integrator of both 
 
 ``mjx_step`` splits ``mjx.step`` so the forces are computed from the positions and velocities of
 the same step (no one-step lag): fwd_position -> fwd_velocity -> forces -> fwd_acceleration ->
-Euler.  fallsweep.physics.reference_c does the same with MuJoCo C.
+the step above, then the controller accepts or rejects it (stepping).
+fallsweep.physics.reference_c does the same with MuJoCo C on fixed steps.
 
 C twin (native backend, fallsweep/native/fallsweep_native.c): ``applied_forces`` mirrors
 :func:`applied_forces` (the contact Jacobians of ``_contact_jacobians`` inlined), ``lane_step``

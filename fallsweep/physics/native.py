@@ -11,8 +11,11 @@ dynamics.applied_forces, ported to C) -> mj_fwdAcceleration -> the linearly impl
   ``mujoco.MjModel`` per distinct body, as ``batch.with_body`` does to the mjx.Model.
 * The initial state (``batch.initial_data``: settle onto the start surface) is computed in
   float64 with mj_kinematics.
-* Reductions: the C code advances all lanes ``block`` steps, writing the per-step quantities
-  that ``reductions.update`` consumes (pre-step state, as in ``batch.rollout``); a jitted JAX
+* Stepping: the adaptive clock of fallsweep.physics.stepping, each lane's kept in a float64
+  buffer (``CLOCK_FIELDS``) across calls, so stepping in pieces is stepping at once.
+* Reductions: the C code advances all lanes ``block`` accepted steps (none past the end),
+  writing the per-step quantities that ``reductions.update`` consumes (pre-step state and its
+  clock ticks, as in ``batch.rollout``; ticks = -1 once a lane is at its end); a jitted JAX
   function folds each block into the carry (the same ``reductions.update``, float32 as on the
   MJX path), and ``reductions.finalize`` makes the results, the status included: it is
   computed in JAX for both backends (the C code computes none), from the carry and the last

@@ -3,7 +3,8 @@
 1. Seed Table 6 (fallsweep.validation.table6) with the one tuned value, the floor stiffness of
    the experiments (``TABLE6_GROUND_STIFFNESS_SCALE``, decision V1), the same for all five.
 2. Head drop of 49 CFR 572.32 (376 mm, 225-275 g) with the default ground contact.
-3. Convergence (``--full``): halving dt on scenario 4's nominal fall; MJX vs MuJoCo C on it.
+3. Convergence (``--full``): scenario 4's nominal fall on the adaptive step against fixed steps
+   of 2^-16 s; MJX vs MuJoCo C on it (the seven-fall study is bench/convergence.py).
 4. Falls from about 3 m (seed Fig. 6): gait step and unbalanced start: landing distance, first
    impact, final posture, against the ballistic estimate d = v sqrt(2h/g) (Cross 2008) and the
    forensic launch speeds (< 2 m/s for slips and walk-offs; Cross 2006).
@@ -70,7 +71,8 @@ def falls_from_height(n_samples=None, output_dir=None, overrides=()) -> pd.DataF
 
 
 def convergence(output_dir=None, overrides=()) -> pd.DataFrame:
-    """Scenario 4 nominal fall at dt and dt/2; MJX vs MuJoCo C at dt (short horizon)."""
+    """Scenario 4 nominal fall on the adaptive step against fixed steps of 2^-16 s (the
+    reference of bench/convergence.py); MJX vs MuJoCo C on fixed steps (short horizon)."""
     from fallsweep.config import load_config
     from fallsweep.sweep import run_sweep
     from fallsweep.validation.table6 import config_path
@@ -81,17 +83,22 @@ def convergence(output_dir=None, overrides=()) -> pd.DataFrame:
     ref = None
     mjx_vs_c = list(base)
     base = base + list(overrides)
-    for dt in (5e-4, 2.5e-4):
-        cfg = load_config(config_path(4), base + [f"simulation.dt_s={dt}", f"name=conv_dt_{dt:g}"])
+    for label, extra in (("fixed 2^-16 s (reference)", ["simulation.scheme=fixed",
+                                                         f"simulation.dt_s={2.0 ** -16}"]),
+                         ("adaptive (default)", [])):
+        cfg = load_config(config_path(4), base + extra + [
+            f"name=conv_{'fixed' if extra else 'adaptive'}"])
         df = run_sweep(cfg, output_dir=output_dir, progress=False).iloc[0]
         pos = df[[c for c in df.index if c.startswith("final.") and c.endswith(("x_m", "y_m", "z_m"))
                   and not c.startswith("final.root")]].to_numpy(float)
-        row = dict(setting=f"dt {dt * 1e3:g} ms", head_peak_kN=df["injury.head.peak_force_N"] / 1e3,
-                   hic15=df["injury.hic15"], final_label=df["final.label"])
+        row = dict(setting=label, head_peak_kN=df["injury.head.peak_force_N"] / 1e3,
+                   hic15=df["injury.hic15"], final_label=df["final.label"],
+                   steps=int(df["steps.accepted"]) + int(df["steps.rejected"]))
         if ref is None:
             ref = (row, pos)
         else:
             row["head_peak_change_pct"] = 100 * (row["head_peak_kN"] / ref[0]["head_peak_kN"] - 1)
+            row["hic15_change_pct"] = 100 * (row["hic15"] / ref[0]["hic15"] - 1)
             row["max_final_position_change_m"] = float(np.abs(pos - ref[1]).max())
         rows.append(row)
     rows.append(engines_agreement(mjx_vs_c))
@@ -99,8 +106,10 @@ def convergence(output_dir=None, overrides=()) -> pd.DataFrame:
 
 
 def engines_agreement(base_overrides, horizon_s: float = 1.5) -> dict:
-    """MJX vs MuJoCo C (same laws, fallsweep.physics.reference_c) on scenario 4's nominal fall:
-    max |qpos| difference over the first ``horizon_s`` and the head peak force of each."""
+    """MJX vs MuJoCo C (same laws, fallsweep.physics.reference_c) on scenario 4's nominal fall,
+    on the same fixed steps of the largest step (an engine identity check, not a converged
+    result): max |qpos| difference over the first ``horizon_s`` and the head peak force of
+    each."""
     import jax
     from mujoco import mjx
 
@@ -114,13 +123,14 @@ def engines_agreement(base_overrides, horizon_s: float = 1.5) -> dict:
 
     cfg = load_config(config_path(4), base_overrides)
     sc = scenario_of(cfg)
+    static = sc.static._replace(adaptive=False)
     rows = space_mod.sample(cfg.space, cfg.plan, cfg.n_samples, cfg.seed)
     inp = dynamics.canonical(jax.tree_util.tree_map(lambda a: a[0], sc.inputs(rows)))
     mx = mjx.put_model(sc.model.mj_model)
     n = int(round(horizon_s / sc.model.dt))
-    res, tr = rollout_recorded(sc.static, mx, inp, n, 1, sc.head, sc.torso)
-    d0 = initial_data(sc.static, with_body(mx, inp.body), inp)
-    st = CStepper(sc.model, inp.params, inp.ctrl, sc.static)
+    res, tr = rollout_recorded(static, mx, inp, n, 1, sc.head, sc.torso)
+    d0 = initial_data(static, with_body(mx, inp.body), inp)
+    st = CStepper(sc.model, inp.params, inp.ctrl, static)
     st.reset(np.asarray(d0.qpos, float), np.asarray(d0.qvel, float))
     q_c, peak_c = [], 0.0
     for _ in range(n):
