@@ -13,6 +13,10 @@ Baselines (same process, same host):
   before 2026-12-16 stepped this model with joint limits 57.3x too tight (issue 13: a body
   that fell as one rigid piece).
 
+Since the adaptive step (issue 15) ``steps_per_s`` counts largest steps of simulated time
+(``simulation.dt_s``), not the steps taken; bench/adaptive_speed.py measures falls/s of the
+converged scheme against the earlier fixed step and reports the steps taken.
+
 Appends a section to bench/RESULTS.md (date, machine, command, table, ratios).
 """
 
@@ -80,7 +84,8 @@ def bench_mjx(sc, mx, batch, n_steps, repeats):
 
 
 def bench_c_same_laws(sc, n_steps):
-    st = CStepper(sc.model, dynamics.canonical(sc.params0), dynamics.no_controls(), sc.static)
+    st = CStepper(sc.model, dynamics.canonical(sc.params0), dynamics.no_controls(),
+                  sc.static._replace(adaptive=False))   # fixed steps: a per-step cost
     q = sc.model.standing_qpos()
     v = np.zeros(sc.model.mj_model.nv)
     v[4] = -1.0
