@@ -126,10 +126,11 @@ source):
   therefore upper estimates, and high in any fall with a pelvis impact (I6).
 
 Model caveats that apply to all of them (I7): the curves are Hybrid III (HIC, BrIC) or
-cadaver (fracture force) data applied to a rigid 15-ellipsoid multibody model; the model's
-head forces and accelerations are not converged at the default 0.5 ms step (the head peak is
-about 26 % low against a 16 us step, issue 15); the floor is rigid (Hertz penalty law, C2 /
-V1); head acceleration is not CFC-1000 filtered.
+cadaver (fracture force) data applied to a rigid 15-ellipsoid multibody model; the head
+forces and accelerations are converged in the time step (adaptive steps, docs/decisions.md
+T1-T7: within 1.4 % of the limit; the earlier fixed 0.5 ms step read them up to 26 % low,
+issue 15); the floor is rigid (Hertz penalty law, C2 / V1); head acceleration is not CFC-1000
+filtered.
 """
 
 from __future__ import annotations
@@ -219,8 +220,8 @@ RISK_COLUMNS: tuple[str, ...] = (
 CAVEATS: tuple[str, ...] = (
     "Caveats: Hybrid III (HIC, BrIC) and cadaver (fracture force) criteria applied to a rigid "
     "15-ellipsoid multibody model; rigid floor (Hertz penalty law); head forces and "
-    "accelerations not converged at the 0.5 ms step (head peak about 26 % low, issue 15); "
-    "hip forces too high (one Hertz floor stiffness for every segment, issue 16); no CFC "
+    "accelerations converged in the time step (adaptive steps, within 1.4 %; issue 15), "
+    "not in the model; hip forces too high (one Hertz floor stiffness for every segment, issue 16); no CFC "
     "filtering.",
 )
 

@@ -59,7 +59,7 @@ SELF_CONTACT = ContactLaw(K=1.0e3, e=1.1, C_max=1.0e4, d_max=1.0e-4, mu=0.3)
 
 #: Body-environment contact (the seed gives none; decision C2).  Hertz exponent e = 1.5 (sphere
 #: on a flat, the head/skin on a rigid floor); K = 8e7 N/m^1.5 chosen so that the head drop of 49 CFR 572.32
-#: (376 mm onto a rigid plate, 225-275 g) gives 240 g (dt 0.1 ms; 235 g at 0.5 ms), tested;
+#: (376 mm onto a rigid plate, 225-275 g) gives 240 g (dt 0.1 ms; 235 g at 0.5 ms, 238 g at 10 us), tested;
 #: C_max ramped in over 1 mm (ADAMS IMPACT practice) gives a restitution of about 0.4-0.5;
 #: mu = 0.5, dry friction of clothed skin on concrete/floor boards.
 ENVIRONMENT_CONTACT = ContactLaw(K=8.0e7, e=1.5, C_max=2.0e3, d_max=1.0e-3, mu=0.5)

@@ -69,7 +69,7 @@ class ReplayError(ValueError):
     """A table or row that cannot be replayed (one line naming the file or the field)."""
 
 
-#: the trajectory is sampled every REPLAY_EVERY steps by default (5 ms at dt = 0.5 ms)
+#: the trajectory is sampled every REPLAY_EVERY largest steps of time by default (4.9 ms)
 REPLAY_EVERY = 10
 
 
