@@ -1,9 +1,12 @@
 """The adaptive clock of one fall: step sizes, the local error estimate, accept / reject.
 
-Scheme (docs/decisions.md T1-T6).  Each fall keeps its own clock, an integer number of ticks of
+Scheme (docs/decisions.md T1-T7).  Each fall keeps its own clock, an integer number of ticks of
 ``quantum = dt_max / 2**LEVELS``, and its own step level j (step ``dt_max / 2**j``, j = 0 the
 coarsest, j = LEVELS the finest).  A step:
 
+0. is at most IMPACT_DT_S (2^-16 s) while a segment hits the environment faster than 1 m/s or
+   is about to (contact.ContactOutput.impact; T3: the step is first order in impacts, which
+   the estimate below does not see);
 1. is cut to end at the fall's end and at the next switching event (push on / off, release of
    the set-up drive: :func:`event_tick`), so a switch always falls on a step boundary;
 2. solves the linearly implicit average-acceleration (trapezoidal, theta = 1/2) step of
@@ -31,7 +34,6 @@ C twin: ``lane_step`` in fallsweep/native/fallsweep_native.c (event_tick, the co
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax.numpy as jnp
