@@ -86,7 +86,7 @@ from fallsweep.body.segments import SEGMENTS
 from fallsweep.errors import InputError, allowed as _allowed, check_number as _check_number
 from fallsweep.errors import fail as _fail, key_text as _key_text, num as _num, plain as _plain
 from fallsweep.errors import show as _show, suggest as _suggest
-from fallsweep.physics import scheme as stepping
+from fallsweep.physics import scheme
 from fallsweep.space import (MAX_FALLS, MODE_INACTIVE, NORMAL_SD_MARGIN, PARAMETER_FAMILIES,
                              PARAMETERS, Param, check_value, flatten_space, parameter, spec_kind,
                              spec_support, validate_space)
@@ -176,15 +176,15 @@ SCHEMA: dict[str, Any] = {
                         "relative to the working folder)"),
     "simulation": {
         "duration_s": Field("float", 3.0, "simulated time of each fall", "s", (0.05, 30.0)),
-        "dt_s": Field("float", stepping.DT_MAX_S,
+        "dt_s": Field("float", scheme.DT_MAX_S,
                       "largest time step of the adaptive scheme (fallsweep.physics.stepping; "
                       "scheme = \"fixed\": every step); adaptive: 1e-4 to 1e-3 s, fixed: "
-                      f"{stepping.FIXED_DT_RANGE_S[0]:g} to {stepping.FIXED_DT_RANGE_S[1]:g} s",
-                      "s", (stepping.FIXED_DT_RANGE_S[0], stepping.DT_MAX_RANGE_S[1])),
-        "tolerance_m": Field("float", stepping.TOLERANCE_M,
+                      f"{scheme.FIXED_DT_RANGE_S[0]:g} to {scheme.FIXED_DT_RANGE_S[1]:g} s",
+                      "s", (scheme.FIXED_DT_RANGE_S[0], scheme.DT_MAX_RANGE_S[1])),
+        "tolerance_m": Field("float", scheme.TOLERANCE_M,
                              "local error tolerance of the adaptive step (m, or rad at 1 m; "
                              "fallsweep.physics.stepping, bench/convergence.py)", "m",
-                             stepping.TOLERANCE_RANGE_M),
+                             scheme.TOLERANCE_RANGE_M),
         "scheme": Field("choice", "adaptive",
                         "time stepping: \"adaptive\" (per-fall step sizes under the error "
                         "tolerance, the default) or \"fixed\" (every step dt_s: reference "
@@ -488,14 +488,14 @@ def _validate(raw: Mapping, source: str | None = None) -> SweepConfig:
 def _check_step(sim: dict) -> None:
     """simulation.dt_s against the scheme: steps that cannot resolve the contacts are refused
     (fallsweep.physics.stepping, docs/decisions.md T5)."""
-    dt, scheme = sim["dt_s"], sim["scheme"]
-    lo, hi = stepping.DT_MAX_RANGE_S if scheme == "adaptive" else stepping.FIXED_DT_RANGE_S
+    dt, kind = sim["dt_s"], sim["scheme"]
+    lo, hi = scheme.DT_MAX_RANGE_S if kind == "adaptive" else scheme.FIXED_DT_RANGE_S
     if not (lo <= dt <= hi):
-        why = ("the largest step of the adaptive scheme" if scheme == "adaptive" else
+        why = ("the largest step of the adaptive scheme" if kind == "adaptive" else
                "a fixed step this long does not resolve the impacts (head peak 18 % low at "
                "0.49 ms, bench/RESULTS.md)")
-        _fail("simulation.dt_s", f"{dt:g} s with scheme = \"{scheme}\": {why}; allowed "
-              f"{lo:g} to {hi:g} s" + ("" if scheme == "adaptive" else
+        _fail("simulation.dt_s", f"{dt:g} s with scheme = \"{kind}\": {why}; allowed "
+              f"{lo:g} to {hi:g} s" + ("" if kind == "adaptive" else
                                        ", or scheme = \"adaptive\""))
 
 

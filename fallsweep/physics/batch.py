@@ -263,7 +263,7 @@ def advance_chunk(static: Static, mx: mjx.Model, inputs: FallInputs, state: Stat
     """Up to ``k`` more attempts of a chunk through ``chunk_advance`` (to the end of a fall of
     ``n_steps``, or to ``until`` ticks), the program sweeps, the inverse search and replays
     share (state donated)."""
-    end = int(n_steps) * 2 ** static.n_levels
+    end = static.end_ticks(n_steps)
     return chunk_advance(static, mx, inputs, state, jnp.int32(k), jnp.int32(n_steps),
                          jnp.int32(end if until is None else min(int(until), end)), head)
 

@@ -107,6 +107,10 @@ class Static(NamedTuple):
         """Seconds per clock tick."""
         return stepping.quantum(self.dt, self.n_levels)
 
+    def end_ticks(self, n_steps: int) -> int:
+        """The clock at the end of a fall of ``n_steps`` largest steps (duration / dt)."""
+        return int(n_steps) * 2 ** self.n_levels
+
 
 def canonical(tree):
     """Leaves as strongly typed float32 / int32 arrays, so a compiled rollout is reused whatever
@@ -191,27 +195,35 @@ def _contact_jacobians(static: Static, cdof, c_root, point, normal, n_env_kinds:
     return jn * (ma - mb)
 
 
+def event_ticks(static: Static, ctrl: Controls):
+    """(3,) int32 clock ticks of the switching events: push on, push off, drive released."""
+    qt = static.quantum
+    return jnp.stack([stepping.event_tick(ctrl.push_t0_s, qt),
+                      stepping.event_tick(ctrl.push_t0_s + ctrl.push_duration_s, qt),
+                      stepping.event_tick(ctrl.drive_duration_s, qt)])
+
+
 def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpos, qvel,
                    geom_xpos, geom_xmat, geom_size, body_mass, xpos, xmat, xipos, cvel,
-                   subtree_com, cdof, ticks=None):
+                   subtree_com, cdof, ticks=None, events=None):
     """Generalized forces (nv,), body wrenches (nbody, 6), the contact output, and the stiffness
     and damping matrices (nv, nv) the step integrates implicitly (hard stops, servos and the
     contact normal forces, linearised at this state).
 
     Arrays are the full MuJoCo arrays (all geoms / bodies); the segment rows are picked here.
     ``ticks``: the clock (fallsweep.physics.stepping) at ``t``; the switches of the push and
-    of the set-up drive act on ticks (stepping.event_tick), so they fall on step boundaries;
-    None: ``round(t / quantum)``."""
-    qt = static.quantum
+    of the set-up drive act on ticks (:func:`event_ticks`, passed as ``events`` by a caller
+    that has them), so they fall on step boundaries; None: ``round(t / quantum)``."""
     if ticks is None:
-        ticks = jnp.round(jnp.asarray(t) / qt).astype(jnp.int32)
+        ticks = jnp.round(jnp.asarray(t) / static.quantum).astype(jnp.int32)
+    push_on, push_off, released = event_ticks(static, ctrl) if events is None else events
     g = jnp.asarray(static.geom_ids)
     b = jnp.asarray(static.body_ids)
     q, qd = qpos[7:], qvel[6:]
     tau = passive.elastic_torque(q, params.law)
     k_imp = passive.stop_stiffness(q, params.law)
     # prescribed set-up motion: PD servo along a cubic ramp, released after drive_duration_s
-    active = (ticks < stepping.event_tick(ctrl.drive_duration_s, qt)).astype(q.dtype)
+    active = (ticks < released).astype(q.dtype)
     u = jnp.clip(t / jnp.maximum(ctrl.drive_duration_s, 1e-9), 0.0, 1.0)
     s = u * u * (3.0 - 2.0 * u)
     sdot = 6.0 * u * (1.0 - u) / jnp.maximum(ctrl.drive_duration_s, 1e-9)
@@ -234,8 +246,7 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
     xfrc = jnp.zeros((static.nbody, 6), out.xfrc.dtype).at[b].set(out.xfrc)
 
     # push: force at a point of one segment during [t0, t0 + duration)
-    on = ((ticks >= stepping.event_tick(ctrl.push_t0_s, qt))
-          & (ticks < stepping.event_tick(ctrl.push_t0_s + ctrl.push_duration_s, qt))).astype(q.dtype)
+    on = ((ticks >= push_on) & (ticks < push_off)).astype(q.dtype)
     pb = b[ctrl.push_segment]
     point = xpos[pb] + xmat[pb].reshape(3, 3) @ ctrl.push_point_m
     f = on * ctrl.push_force_N
@@ -248,14 +259,6 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
     return qfrc, xfrc, out, K, C
 
 
-def event_ticks(static: Static, ctrl: Controls):
-    """(3,) int32 clock ticks of the switching events: push on, push off, drive released."""
-    qt = static.quantum
-    return jnp.stack([stepping.event_tick(ctrl.push_t0_s, qt),
-                      stepping.event_tick(ctrl.push_t0_s + ctrl.push_duration_s, qt),
-                      stepping.event_tick(ctrl.drive_duration_s, qt)])
-
-
 def mjx_step(static: Static, m: mjx.Model, d: mjx.Data, params: PhysicsParams, ctrl: Controls,
              clock: stepping.Clock, end_ticks):
     """One attempted step of MJX with the seed's laws on the fall's clock (stepping).
@@ -265,18 +268,19 @@ def mjx_step(static: Static, m: mjx.Model, d: mjx.Data, params: PhysicsParams, c
     Returns (data after the step, or ``d`` unchanged where rejected or already at the end; the
     contact output at t_n; accepted; the new clock)."""
     d0 = d
+    events = event_ticks(static, ctrl)
     d = mjx.fwd_position(m, d)
     d = mjx.fwd_velocity(m, d)
     qfrc, xfrc, out, K, C = applied_forces(
         static, params, ctrl, d.time, d.qpos, d.qvel, d.geom_xpos, d.geom_xmat, m.geom_size,
-        m.body_mass, d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.cdof, clock.ticks)
+        m.body_mass, d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.cdof, clock.ticks, events)
     d = d.replace(qfrc_applied=qfrc, xfrc_applied=xfrc)
     d = mjx.fwd_acceleration(m, d)
     if static.adaptive:
         floor = stepping.impact_level(static.dt, static.n_levels)
         clock = clock._replace(level=jnp.where(out.impact, jnp.maximum(clock.level, floor),
                                                clock.level))
-    nt, at_event = stepping.step_ticks(clock, end_ticks, event_ticks(static, ctrl), static.n_levels)
+    nt, at_event = stepping.step_ticks(clock, end_ticks, events, static.n_levels)
     h = nt.astype(d.qvel.dtype) * static.quantum
     th = static.theta
     M = mjx.full_m(m, d) + jnp.diag(th * h * m.dof_damping) + th * h * C + (th * h) ** 2 * K
@@ -284,12 +288,19 @@ def mjx_step(static: Static, m: mjx.Model, d: mjx.Data, params: PhysicsParams, c
     qacc = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M), rhs)
     err = stepping.local_error(clock, qacc, h, at_event)
     accept, level = stepping.control(clock, err, static.tol, static.n_levels, static.adaptive)
-    accept = accept & (nt > 0)
-    level = jnp.where(nt > 0, level, clock.level)
+    tried = nt > 0                          # a fall at its end attempts nothing
+    accept = accept & tried
+    level = jnp.where(tried, level, clock.level)
     mh = m.replace(opt=m.opt.replace(timestep=h))
     d = d.replace(qacc=qacc)
     d = _advance(mh, d, d.act_dot, qacc, d.qvel + th * h * qacc)
-    new_clock = stepping.advance_clock(clock, accept, level, nt, h, qacc, err, static.tol)
+    new_clock = stepping.advance_clock(clock, accept, tried, level, nt, h, qacc, err,
+                                       static.tol, static.adaptive)
     d = d.replace(time=(new_clock.ticks.astype(d.qvel.dtype) * static.quantum))
-    d = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), d, d0)
+    # a rejected attempt keeps the state of d0; the derived fields (kinematics at that state,
+    # computed above) stay, the next attempt recomputes them anyway
+    keep = lambda new, old: jnp.where(accept, new, old)
+    d = d.replace(qpos=keep(d.qpos, d0.qpos), qvel=keep(d.qvel, d0.qvel),
+                  act=keep(d.act, d0.act), time=keep(d.time, d0.time),
+                  qacc=keep(d.qacc, d0.qacc), qacc_warmstart=keep(d.qacc_warmstart, d0.qacc_warmstart))
     return d, out, accept, new_clock

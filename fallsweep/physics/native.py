@@ -485,7 +485,7 @@ def _fold(nb: NativeBatch, static: Static, n_steps: int, head: int, block: int,
     (B, G) env_depth of each lane's last accepted step: reductions.finalize's
     ``last_env_depth``)."""
     grid = red.grid_of(static)
-    end = int(n_steps) * 2 ** static.n_levels
+    end = static.end_ticks(n_steps)
     block = max(1, int(block))
     every = block if every is None else max(1, int(every))
     carry = _carry0(nb.n, grid)
@@ -499,11 +499,10 @@ def _fold(nb: NativeBatch, static: Static, n_steps: int, head: int, block: int,
             if after_piece is not None:
                 after_piece(pieces[-1])
         rec = pieces[0] if len(pieces) == 1 else np.concatenate(pieces, axis=1)
-        tk = record_field(rec, "ticks")
-        took = tk >= 0
-        last = np.where(took.any(1), took.shape[1] - 1 - np.argmax(took[:, ::-1], axis=1), -1)
-        has = last >= 0
-        last_depth[has] = record_field(rec[np.flatnonzero(has), last[has]], "env_depth")
+        # a lane's steps are a prefix of its block (then ticks = -1): its last one
+        last = np.sum(record_field(rec, "ticks") >= 0, axis=1) - 1
+        has = np.flatnonzero(last >= 0)
+        last_depth[has] = record_field(rec[has, last[has]], "env_depth")
         carry = _reduce_block(carry, rec, head, 0, grid)
     return carry, last_depth
 

@@ -46,6 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from fallsweep.physics.scheme import IMPACT_DT_S
 from fallsweep.physics.status import STATUS  # noqa: F401  (the status codes set here)
 
 G0 = 9.81                       #: m/s^2, acceleration unit g
@@ -101,7 +102,7 @@ class Grid(NamedTuple):
 
 #: fine HIC grid: the impact step (2^-16 s, 15.3 us), over the last 4 ms (short pulses); coarse
 #: grid 2^-13 s (122 us) over the last 36 ms (windows of 4-36 ms)
-FINE_S, FINE_SPAN_S, COARSE_S = 2.0 ** -16, 0.004, 2.0 ** -13
+FINE_S, FINE_SPAN_S, COARSE_S = IMPACT_DT_S, 0.004, 2.0 ** -13
 
 
 def grid_of(static) -> Grid:

@@ -80,11 +80,10 @@ def step_ticks(clock: Clock, end_ticks, events, levels: int):
     """(ticks of the step at the clock's level, cut to the end and to the next event;
     whether the step starts on an event)."""
     room = end_ticks - clock.ticks
-    ev = events                                            # (E,) int32 ticks
-    ahead = jnp.where(ev > clock.ticks, ev - clock.ticks, room)
+    ahead = jnp.where(events > clock.ticks, events - clock.ticks, room)   # events: (E,) ticks
     room = jnp.minimum(room, jnp.min(ahead))
     nt = jnp.left_shift(jnp.int32(1), jnp.int32(levels) - clock.level)
-    return jnp.minimum(nt, room), jnp.any(ev == clock.ticks)
+    return jnp.minimum(nt, room), jnp.any(events == clock.ticks)
 
 
 def local_error(clock: Clock, a, h, at_event):
@@ -108,13 +107,17 @@ def control(clock: Clock, err, tol: float, levels: int, adaptive: bool):
     return ~reject, new
 
 
-def advance_clock(clock: Clock, accept, level, nt, h, a, err, tol: float) -> Clock:
-    """The clock after an attempt (accepted: time moves, a_prev = a)."""
+def advance_clock(clock: Clock, accept, tried, level, nt, h, a, err, tol: float,
+                  adaptive: bool) -> Clock:
+    """The clock after an attempt (accepted: time moves, a_prev = a; ``tried`` False: the
+    fall was at its end, nothing counted).  As the C twin counts: a rejection is a tried
+    attempt not accepted; steps at the floor only on the adaptive scheme."""
     w = lambda new, old: jnp.where(accept, new, old)
+    floor = accept & (err > tol) if adaptive else jnp.zeros((), bool)
     return Clock(ticks=w(clock.ticks + nt, clock.ticks), level=level,
                  have=w(jnp.ones((), bool), clock.have), h_prev=w(h, clock.h_prev),
                  a_prev=w(a.astype(clock.a_prev.dtype), clock.a_prev),
                  n_accepted=clock.n_accepted + accept.astype(jnp.int32),
-                 n_rejected=clock.n_rejected + (~accept).astype(jnp.int32),
-                 n_floor=clock.n_floor + (accept & (err > tol)).astype(jnp.int32),
+                 n_rejected=clock.n_rejected + (tried & ~accept).astype(jnp.int32),
+                 n_floor=clock.n_floor + floor.astype(jnp.int32),
                  err_max=w(jnp.maximum(clock.err_max, err), clock.err_max))

@@ -199,8 +199,8 @@ def _replay_mjx(engine: Engine, inputs, n_steps: int, lane: int, every: int, dt:
     # initial state, after the settle onto the start surface
     qs, vs, samples = [np.asarray(state.d.qpos[lane])], [np.asarray(state.d.qvel[lane])], []
     times = [0.0]
-    per = every * 2 ** sc.static.n_levels
-    end = n_steps * 2 ** sc.static.n_levels
+    per = sc.static.end_ticks(every)
+    end = sc.static.end_ticks(n_steps)
     budget = batch_mod.attempt_budget(n_steps)
     j = 0
     while int(np.min(np.asarray(state.clock.ticks))) < end:
