@@ -114,7 +114,8 @@ def iter_local(engine: Engine, samples: pd.DataFrame, chunk: int, n_steps: int,
     One feeding thread per device pulls chunk indices from a shared queue (a device that is
     done early takes the next chunk) and keeps ``_DEPTH`` chunks in flight on its device.
     Closing the generator early (an interrupted or failed run) stops the threads from taking
-    new chunks; the chunks already on a device finish there and are dropped."""
+    new chunks; the chunks already on a device finish there and are dropped, and the close
+    returns once they have (a process must not exit with device work running: XLA aborts)."""
     devs = resolve_devices(devices)
     if engine.backend == "native":
         devs = devs[:1]        # the native backend threads over all cores itself
@@ -126,10 +127,10 @@ def iter_local(engine: Engine, samples: pd.DataFrame, chunk: int, n_steps: int,
     stop = threading.Event()
 
     def feed(dev):
+        pending: collections.deque = collections.deque()
         try:
             # the single default device keeps the exact call of the one-device sweep
             place = None if default else dev
-            pending: collections.deque = collections.deque()
             while not stop.is_set():
                 try:
                     i = work.get_nowait()
@@ -147,6 +148,13 @@ def iter_local(engine: Engine, samples: pd.DataFrame, chunk: int, n_steps: int,
         except BaseException as exc:  # noqa: BLE001 - handed to the driver thread
             out.put(exc)
         finally:
+            # chunks dropped on a stop still finish on their device before the thread ends:
+            # no computation may be left running when the process exits (XLA aborts then)
+            for _, _, res in pending:
+                try:
+                    jax.block_until_ready(res)
+                except Exception:  # noqa: BLE001 - a dropped chunk's failure is not reported
+                    pass
             out.put(_DONE)
 
     threads = [threading.Thread(target=feed, args=(d,), name=f"fallsweep-{d}", daemon=True)
@@ -165,6 +173,8 @@ def iter_local(engine: Engine, samples: pd.DataFrame, chunk: int, n_steps: int,
                 yield item
     finally:
         stop.set()
+        for t in threads:         # an interrupted run returns once its chunks in flight end
+            t.join()
 
 
 # --------------------------------------------------------------------------------------------
