@@ -16,6 +16,9 @@ _EXPORTS = {
     "Environment": "fallsweep.body.environment",
     "load_config": "fallsweep.config",
     "run_sweep": "fallsweep.sweep",
+    "inverse_search": "fallsweep.inverse.search",
+    "load_case": "fallsweep.inverse.case",
+    "Observation": "fallsweep.inverse.observation",
 }
 
 __all__ = sorted(_EXPORTS)

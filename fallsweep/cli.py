@@ -100,8 +100,8 @@ def _cmd_inverse(args) -> int:
 
     import pandas as pd
 
-    from fallsweep.inverse.search import (check_destination, check_options, inverse_search,
-                                          load_case)
+    from fallsweep.inverse.search import (FitWarning, check_destination, check_options,
+                                          inverse_search, load_case, search_config)
 
     case = load_case(args.case)
     sets = _overrides(args)
@@ -116,10 +116,15 @@ def _cmd_inverse(args) -> int:
              if getattr(args, k) is not None}
     opts = {**case.options, **check_options(given, "--")}
     out = Path(args.output_dir or case.config.output_dir) / case.name
-    # before the search: a folder of another observation or config is refused at once
-    check_destination(out, case.config.hash(), case.observation, overwrite=args.overwrite)
-    res = inverse_search(case.observation, case.config, progress=not args.quiet,
-                         devices=args.devices, ray_address=args.ray, **opts)
+    # before the search: a folder of another observation or config is refused at once (the
+    # config the search runs: the case's prior with its nuisance parameters)
+    check_destination(out, search_config(case.config, opts.get("nuisance", True)).hash(),
+                      case.observation, overwrite=args.overwrite)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FitWarning)       # printed below, with the table
+        res = inverse_search(case.observation, case.config, progress=not args.quiet,
+                             devices=args.devices, ray_address=args.ray, **opts)
     out = res.save(out, overwrite=args.overwrite)
     inv = res.record["inverse"]
     params = [c for c in res.ranked.columns if c.startswith("param.")
@@ -130,11 +135,20 @@ def _cmd_inverse(args) -> int:
         if res.mode_probabilities:
             print("mode probabilities: " + ", ".join(
                 f"{k} {v:.2f}" for k, v in res.mode_probabilities.items()))
+        ev = res.evidence
+        if len(ev):
+            print(ev[["mode", "prior", "posterior", "two_ln_bf", "strength", "ess",
+                      "best_disc"]].to_string(index=False))
         iv = res.intervals[res.intervals["given_mode"] == "any"]
         print(iv[["parameter", "mean", "q05", "q50", "q95", "n", "ess"]].to_string(index=False))
+    fit = res.fit
+    print(("fit: " if fit["explained"] else "WARNING: ") + fit["message"])
     t = res.record["timing"]
-    print(f"{inv['n_simulated']} falls ({inv['method']}, flagged {inv['flagged']}), "
-          f"{inv['accept']['n_accepted']} accepted (eps {inv['accept']['eps']:.3g}), "
+    acc = inv["accept"]
+    rule = (f"likelihood posterior, ESS {acc['ess']:.0f}, sd x {acc['sd_scale']:.2f}"
+            if acc["rule"] == "likelihood" else
+            f"{acc['n_accepted']} accepted (eps {acc['eps']:.3g})")
+    print(f"{inv['n_simulated']} falls ({inv['method']}, flagged {inv['flagged']}), {rule}, "
           f"{t['wall_s']:.0f} s; results: {out}")
     return 0
 

@@ -49,6 +49,7 @@ def run_sweep(config, overrides=(), *, output_dir=None, progress: bool = True,
     (the table's record lists the groups under ``chunk_versions``)."""
     cfg = config if isinstance(config, SweepConfig) else load_config(config, overrides)
     space_mod.check_mode_labels(cfg.space)    # a near-miss of walk_off/push/jump would switch nothing off
+    space_mod.check_modes(cfg.space)          # overlapping modes, labels without rules: warned
     devs = scaleout.resolve_devices(devices) if ray_address is None else None
     out_root = check_output_dir(output_dir if output_dir is not None else cfg.output_dir, name=cfg.name)
     samples = space_mod.SamplePlan(cfg.space, cfg.plan, cfg.n_samples, cfg.seed, cfg.simulation.rom_set)

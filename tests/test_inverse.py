@@ -333,20 +333,48 @@ def test_cem_on_a_synthetic_model_recovers_the_condition(fake_engine):
     w = np.exp(res.all["search.log_weight"])
     assert (w <= BUDGET / BATCH + 1e-9).all() and (w > 0).all()
     assert res.posterior["search.weight"].sum() == pytest.approx(1.0)
-    assert res.posterior["disc.total"].max() == pytest.approx(inv["accept"]["eps"])
+    # the likelihood rule: weight = importance weight x exp(-D / 2 tau), tau >= 1 raised only
+    # to reach the effective sample size
+    acc = inv["accept"]
+    assert acc["rule"] == "likelihood" and acc["tau"] >= 1.0
+    post = res.posterior.merge(res.all[["sample_id", "search.log_weight"]], on="sample_id")
+    logw = np.log(post["search.weight"]) - post["search.log_weight_y"] \
+        + post["disc.total"] / (2 * acc["tau"])
+    np.testing.assert_allclose(logw - logw.iloc[0], 0.0, atol=1e-6)
+    assert acc["ess"] == pytest.approx(min(S.ESS_TARGET, 0.1 * BUDGET), rel=0.02) \
+        if acc["tau"] > 1 else acc["ess"] >= min(S.ESS_TARGET, 0.1 * BUDGET) - 1e-9
     assert len(res.ranked) == 10 and res.ranked["disc.total"].is_monotonic_increasing
+    # stratified refinement: after round 1 every mode gets half of each round
+    assert inv["stratified"]
+    later = res.all[res.all["search.round"] > 0]["param.mode"].value_counts()
+    assert later["push"] == later["walk_off"] == BATCH
+    # nuisance parameters searched and marginalised (the synthetic model ignores them)
+    assert inv["nuisance"] == sorted(S.NUISANCE)
+    assert set(S.NUISANCE) <= set(res.intervals["parameter"])
 
 
 def test_prior_sampling_methods_have_equal_weights_and_grid_fits_the_budget(fake_engine):
     obs = Observation(positions={"head": {"x_m": 2.0, "sd_m": 0.2}})
     for method in ("sobol", "random"):
-        res = S.inverse_search(obs, SCENE, budget=64, method=method, seed=2, batch_size=BATCH)
+        res = S.inverse_search(obs, SCENE, budget=64, method=method, seed=2, batch_size=BATCH,
+                               posterior="abc")
         assert len(res.all) == 64
         np.testing.assert_allclose(res.all["search.log_weight"], 0.0, atol=1e-12)
         w = res.posterior["search.weight"].to_numpy()
         np.testing.assert_allclose(w, 1.0 / len(w))
         assert len(res.posterior) == max(S.MIN_ACCEPTED, math.ceil(0.2 * 64))
-    res = S.inverse_search(obs, SCENE, budget=64, method="grid", batch_size=BATCH)
+        # the likelihood rule on the prior: weights exp(-D / 2 tau) alone
+        res = S.inverse_search(obs, SCENE, budget=64, method=method, seed=2, batch_size=BATCH)
+        tau = res.record["inverse"]["accept"]["tau"]
+        post = res.posterior
+        np.testing.assert_allclose(post["search.weight"] / post["search.weight"].iloc[0],
+                                   np.exp(-(post["disc.total"] - post["disc.total"].iloc[0])
+                                          / (2 * tau)), rtol=1e-9)
+    with pytest.raises(ValueError, match=r"^budget: 64 falls cannot hold a grid .*nuisance = "
+                                         r"false grids the prior as written\)$"):
+        S.inverse_search(obs, SCENE, budget=64, method="grid", batch_size=BATCH)
+    res = S.inverse_search(obs, SCENE, budget=64, method="grid", batch_size=BATCH,
+                           nuisance=False)
     # grid points that differ only in a switched-off parameter are simulated once
     assert res.record["inverse"]["n_simulated"] <= 64
     assert len(res.all) > res.record["inverse"]["n_simulated"]
@@ -388,7 +416,8 @@ def test_save_and_cli(tmp_path, fake_engine, capsys):
         df, meta = results_io.read_table(out / f"{name}.parquet")
         assert meta["inverse"]["method"] == "sobol" and meta["inverse"]["seed"] == 4
     all_, meta = results_io.read_table(out / "all.parquet")
-    assert len(all_) == 64 and meta["config_hash"] == S.load_case(case).config.hash()
+    assert len(all_) == 64 and meta["config_hash"] == S.search_config(S.load_case(case).config).hash()
+    assert meta["inverse"]["nuisance"] == sorted(S.NUISANCE)
     summary = json.loads((out / "inverse.json").read_text())
     assert set(summary["mode_probabilities"]) == {"walk_off", "push"}
     assert summary["record"]["timing"]["wall_s"] > 0

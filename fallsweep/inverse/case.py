@@ -48,7 +48,10 @@ CASE_KEYS = ("name", "sweep", "observation", "inverse")
 #: [inverse] options of a case file: name -> default
 CASE_OPTIONS = {"budget": 256, "method": "cem", "seed": 0, "top_k": 10, "unknown_facing": False,
                 "batch_size": None, "rounds": None, "elite_fraction": 0.2,
-                "accept_fraction": 0.2, "accept_threshold": None}
+                "accept_fraction": 0.2, "accept_threshold": None, "posterior": "likelihood",
+                "ess_target": 30.0, "nuisance": True}
+#: the posterior rules (fallsweep.inverse.posterior)
+POSTERIORS = ("likelihood", "abc")
 #: most falls one search may simulate (the sweep config's limit on n_samples)
 MAX_BUDGET = 100_000_000
 #: most falls per batched call (the sweep config's limit on chunk_size)
@@ -158,6 +161,26 @@ def check_options(opts: Mapping, prefix: str = "") -> dict:
     if out.get("accept_fraction") is not None:
         out["accept_fraction"] = check_fraction(prefix + "accept_fraction",
                                                 out["accept_fraction"])
+    r = out.get("posterior")
+    if r is not None and (not isinstance(r, str) or r not in POSTERIORS):
+        fail(f"{prefix}posterior", f"{_short(r)} is not allowed; allowed: {', '.join(POSTERIORS)}")
+    e = out.get("ess_target")
+    if e is not None:
+        ok = isinstance(e, (int, float, np.floating)) and not isinstance(e, bool) \
+            and math.isfinite(e) and 1 <= e <= MAX_BUDGET
+        if not ok:
+            fail(f"{prefix}ess_target", f"expected a number >= 1, got {_short(e)}")
+        out["ess_target"] = float(e)
+    nu = out.get("nuisance", True)
+    if not isinstance(nu, (bool, Mapping)):
+        fail(f"{prefix}nuisance", f"expected true, false or a table of space specs "
+                                  f"{{parameter: spec}}, got {_short(nu)}")
+    if isinstance(nu, Mapping):
+        from fallsweep.space import validate_space
+        try:
+            validate_space(dict(nu))
+        except InputError as exc:
+            raise InputError(f"{prefix}nuisance.{str(exc).removeprefix('space.')}") from None
     t = out.get("accept_threshold")
     if t is not None:
         try:

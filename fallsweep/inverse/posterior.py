@@ -1,31 +1,67 @@
-"""From scored falls to the answer: the ranking, the ABC posterior and its credible intervals.
+"""From scored falls to the answer: the ranking, the posterior, the evidence of each fall mode,
+the goodness-of-fit check and the credible intervals.
 
 Pure functions of a scored table (the results table with the discrepancy's ``disc.*`` columns,
 fallsweep.inverse.discrepancy, and the importance weights of fallsweep.inverse.proposal).
+Flagged falls (FLAGGED_STATUS: unstable, penetration, airborne) and non-finite discrepancies
+are never ranked and carry no posterior weight: their likelihood is taken as 0 (they are
+counted in the record).
 
-Posterior (the rule)
---------------------
-ABC rejection (Pritchard et al. 1999; threshold as a quantile of the simulated distances,
-Beaumont et al. 2002): of all simulated falls that are not flagged (FLAGGED_STATUS, status
-unstable or penetration, are dropped and counted), accept those with ``disc.total <= eps``,
-where ``eps`` is the discrepancy of the ``ceil(accept_fraction * n)``-th best of the n
-unflagged falls (``accept_fraction`` = 0.2 by default; at least MIN_ACCEPTED falls; ties
-included), or ``accept_threshold`` when given (e.g. a chi-square quantile of
-``Observation.n_continuous`` degrees of freedom).  Every accepted fall is weighted by
-prior / proposal density with the deterministic-mixture (balance heuristic) denominator over
-all rounds, as in AMIS (Cornuet et al. 2012)::
+The likelihood (default rule, ``posterior = "likelihood"``)
+----------------------------------------------------------
+The discrepancy D is -2 log of the observation's likelihood up to a constant
+(fallsweep.inverse.discrepancy: Gaussian measurement errors with the declared sd, categorical
+reports right with the declared confidence), so a simulated fall theta_i weighs::
 
-    w_i = prior(theta_i) / sum_r (n_r / N) q_r(theta_i)
+    omega_i = w_i * exp(-D_i / (2 tau))          w_i = prior(theta_i) / q_mix(theta_i)
 
-with ``q_r`` the proposal of round r (the prior for round 1 and for random/sobol, so their
-weights are all 1) and the densities taken over the parameters that act in row i (the mode
-rules, fallsweep.space.modes).  Since round 1 samples the prior, w_i <= N / n_1.  The result
-reports the weighted mean, sd and 5 %, 50 %, 95 % quantiles of every swept numeric parameter
-(over all accepted falls where it acts, and per mode), the posterior probability of each mode
-(weight share), and the effective sample size (sum w)^2 / sum w^2.  The ABC posterior is the
-prior restricted to the falls within ``eps`` of the observation: it widens with a larger
-``accept_fraction``, and its intervals express the ambiguity the evidence leaves, not the
-model's own error.
+with ``w_i`` the importance weight of the proposal mixture (fallsweep.inverse.proposal:
+deterministic mixture / balance heuristic over rounds and mode strata, Owen & Zhou 2000,
+Cornuet et al. 2012).  This is self-normalised importance sampling of the posterior
+(e.g. Robert & Casella 2004, ch. 3.3), the Gaussian-kernel form of ABC whose kernel scale is
+the declared uncertainty itself (Wilkinson 2013: ABC with a kernel equal to the error model
+is exact for that error model).  ``tau`` = 1 is the posterior of the declared uncertainties.
+A finite budget may resolve that posterior with only a handful of falls; then ``tau`` is
+raised, the smallest value (bisection on log tau) at which the effective sample size
+(sum omega)^2 / sum omega^2 reaches ``ess_target`` (ESS_TARGET, at most ESS_FRACTION of the usable falls; as adaptive ABC-SMC chooses its
+tolerance from the ESS, Del Moral, Doucet & Jasra 2012).  tau > 1 is the posterior with every
+declared sd widened by sqrt(tau): wider, never narrower, intervals, and the record says so.
+
+Evidence per mode (:func:`mode_evidence`): with N the falls simulated, the marginal
+likelihood of mode m at temperature tau is estimated by::
+
+    Z_m = (1 / (N P(m))) sum_{i in m} w_i exp(-D_i / (2 tau))
+
+(importance-sampling estimate of E_prior[L | m]; constants of the likelihood common to all
+modes dropped, so ratios are exact), the posterior probability of the mode is its share of
+sum omega, and the Bayes factor of m against the other modes together is
+B_m = [P(m | obs) / (1 - P(m | obs))] / [P(m) / (1 - P(m))], read on the scale of Kass &
+Raftery (1995, 2 ln B: < 2 not worth more than a bare mention, 2-6 positive, 6-10 strong,
+> 10 very strong).  Each mode's effective sample size is reported: evidence resting on a few
+falls is uncertain.
+
+Goodness of fit (:func:`fit_check`): when the simulator at the true initial condition
+reproduced the scene, D would follow the distribution of the measurement model itself:
+chi-square with ``Observation.n_continuous`` degrees of freedom plus, for every categorical
+report, its penalty with probability 1 - confidence.  Its 1 - FIT_ALPHA quantile (Monte Carlo of
+that distribution, fixed seed) is the largest D an explained observation has; when even the
+best simulated fall exceeds it, no fall of the prior explains the evidence: the result says so
+(``fit["explained"]`` False, a warning), and its mode probabilities compare poor fits only.
+
+ABC rejection (``posterior = "abc"``, the earlier rule, kept for comparison)
+------------------------------------------------------------------------------
+Pritchard et al. 1999; threshold as a quantile of the simulated distances, Beaumont et al.
+2002: accept the unflagged falls with ``disc.total <= eps``, where ``eps`` is the discrepancy
+of the ``ceil(accept_fraction * n)``-th best of the n unflagged falls (at least MIN_ACCEPTED;
+ties included), or ``accept_threshold`` when given, each weighted by ``w_i`` alone.  All
+accepted falls count the same however poorly they fit, so many poor fits of a wrong mode can
+outweigh a few good fits of the right one (measured, bench/RESULTS.md "Inverse recovery").
+
+Intervals (:func:`credible_intervals`): weighted mean, sd and 5 %, 50 %, 95 % quantiles of
+every swept numeric parameter over the weighted falls where it acts (the mode rules,
+fallsweep.space.modes), for all modes together and per mode, with the 90 % interval's width
+as a share of the prior's range.  Nuisance parameters (stature, mass, friction, contact
+stiffness scale: fallsweep.inverse.search) are marginalised by summing over them.
 """
 
 from __future__ import annotations
@@ -35,17 +71,33 @@ from collections.abc import Mapping
 
 import numpy as np
 import pandas as pd
+from scipy.special import logsumexp
 
 from fallsweep.physics.status import FLAGGED_STATUS
 from fallsweep.space import active_mask
 
-__all__ = ["rank_candidates", "abc_posterior", "credible_intervals", "weighted_quantiles",
-           "usable_rows", "FLAGGED_STATUS", "MIN_ACCEPTED", "QUANTILES"]
+__all__ = ["rank_candidates", "abc_posterior", "likelihood_posterior", "mode_evidence",
+           "fit_check", "null_quantile", "null_draws", "credible_intervals", "weighted_quantiles",
+           "usable_rows", "effective_size", "FLAGGED_STATUS", "MIN_ACCEPTED", "QUANTILES",
+           "ESS_TARGET", "ESS_FRACTION", "FIT_ALPHA", "TAU_MAX", "POSTERIOR_RULES"]
 
 #: fewest accepted falls of the quantile rule
 MIN_ACCEPTED = 10
 #: quantiles of the credible intervals (columns q05, q50, q95)
 QUANTILES = (0.05, 0.5, 0.95)
+#: effective sample size the likelihood posterior is tempered to reach: 30 falls carry 5 %
+#: tails with about 1.5 falls each; never more than ESS_FRACTION of the usable falls (a small
+#: budget is not flattened into its prior)
+ESS_TARGET = 30.0
+ESS_FRACTION = 0.1
+#: largest temperature of the likelihood posterior (every sd widened at most 10x)
+TAU_MAX = 100.0
+#: level of the goodness-of-fit check: P(D > threshold | the scene's own fall) = FIT_ALPHA
+FIT_ALPHA = 1e-3
+#: the posterior rules (module docstring)
+POSTERIOR_RULES = ("likelihood", "abc")
+#: weights below this share of the largest are left out of the posterior table
+_NEGLIGIBLE = 1e-12
 
 
 def usable_rows(table: pd.DataFrame) -> np.ndarray:
@@ -110,7 +162,8 @@ def credible_intervals(posterior: pd.DataFrame, names, modes=None,
                        prior_ranges: Mapping | None = None) -> pd.DataFrame:
     """Weighted mean, sd and 5/50/95 % quantiles of each numeric parameter over the accepted
     falls where it acts (``given_mode`` "any"), and per mode in ``modes``.  ``mass`` is the
-    posterior weight of the rows summarised."""
+    posterior weight of the rows summarised; ``width_share`` = (q95 - q05) / the prior's
+    range."""
     rows = []
     w_all = posterior["search.weight"].to_numpy(float)
     mode_col = posterior["param.mode"].to_numpy() if "param.mode" in posterior.columns else None
@@ -122,9 +175,165 @@ def credible_intervals(posterior: pd.DataFrame, names, modes=None,
             conds.append((m, act & (mode_col.astype(str) == m)))
         for given, sel in conds:
             lo, hi = (prior_ranges or {}).get(name, (np.nan, np.nan))
-            rows.append({"parameter": name, "given_mode": given,
-                         **summary(x_all[sel], w_all[sel]),
-                         "mass": float(w_all[sel].sum()), "prior_lo": lo, "prior_hi": hi})
+            sm = summary(x_all[sel], w_all[sel])
+            width = (sm["q95"] - sm["q05"]) / (hi - lo) if hi > lo else np.nan
+            rows.append({"parameter": name, "given_mode": given, **sm,
+                         "mass": float(w_all[sel].sum()), "prior_lo": lo, "prior_hi": hi,
+                         "width_share": width})
     cols = ["parameter", "given_mode", "mean", "sd", "q05", "q50", "q95", "n", "ess", "mass",
-            "prior_lo", "prior_hi"]
+            "prior_lo", "prior_hi", "width_share"]
     return pd.DataFrame(rows, columns=cols)
+
+
+def effective_size(log_w) -> float:
+    """(sum w)^2 / sum w^2 of weights given by their logs (0 for none)."""
+    lw = np.asarray(log_w, float)
+    lw = lw[np.isfinite(lw)]
+    if lw.size == 0:
+        return 0.0
+    return float(np.exp(2 * logsumexp(lw) - logsumexp(2 * lw)))
+
+
+def likelihood_posterior(table: pd.DataFrame, log_weights=None, *,
+                         ess_target: float = ESS_TARGET) -> tuple[pd.DataFrame, dict]:
+    """(weighted falls, info): the likelihood rule of the module docstring over the unflagged
+    rows of ``table``.  The posterior table holds the usable falls whose weight is not
+    negligible, with normalised ``search.weight`` and ``search.log_lik`` (-D / 2 tau), sorted
+    by ``disc.total``; info = {"tau", "ess", "ess_target", "n_usable", "log_omega"} with
+    ``log_omega`` (n,) the unnormalised log weight of every row of ``table`` (-inf where
+    flagged)."""
+    ok = usable_rows(table)
+    d = table["disc.total"].to_numpy(float)
+    lw = np.zeros(len(table)) if log_weights is None else np.asarray(log_weights, float)
+    n_ok = int(ok.sum())
+    info = {"tau": float("nan"), "ess": 0.0, "ess_target": float(ess_target), "n_usable": n_ok,
+            "log_omega": np.full(len(table), -np.inf)}
+    if n_ok == 0:
+        return table.iloc[:0].assign(**{"search.weight": [], "search.log_lik": []}), info
+    d_min = float(d[ok].min())
+
+    def log_omega(tau):
+        out = np.full(len(table), -np.inf)
+        out[ok] = lw[ok] - (d[ok] - d_min) / (2.0 * tau)
+        return out
+
+    target = min(float(ess_target), max(1.0, ESS_FRACTION * n_ok),
+                 effective_size(log_omega(np.inf)) * (1 - 1e-9))
+    tau = 1.0
+    if effective_size(log_omega(1.0)) < target:
+        lo, hi = 0.0, math.log(TAU_MAX)
+        if effective_size(log_omega(TAU_MAX)) < target:
+            lo = hi
+        for _ in range(40):                       # bisection on log tau
+            if hi - lo < 1e-3:
+                break
+            mid = 0.5 * (lo + hi)
+            if effective_size(log_omega(math.exp(mid))) >= target:
+                hi = mid
+            else:
+                lo = mid
+        tau = math.exp(hi)
+    lo_w = log_omega(tau)
+    w = np.exp(lo_w - lo_w[ok].max())
+    keep = ok & (w >= _NEGLIGIBLE)
+    post = table[keep].copy()
+    post["search.weight"] = w[keep] / w[keep].sum()
+    post["search.log_lik"] = -d[keep] / (2.0 * tau)
+    post = post.sort_values(["disc.total", "sample_id"], kind="stable").reset_index(drop=True)
+    info.update(tau=float(tau), ess=effective_size(lo_w), log_omega=lo_w)
+    return post, info
+
+
+def _strength(two_ln_b: float) -> str:
+    """Kass & Raftery (1995) reading of 2 ln B."""
+    if not math.isfinite(two_ln_b):
+        return "very strong" if two_ln_b > 0 else "against"
+    if two_ln_b < 0:
+        return "against"
+    return ("not worth more than a bare mention" if two_ln_b < 2 else "positive"
+            if two_ln_b < 6 else "strong" if two_ln_b < 10 else "very strong")
+
+
+def mode_evidence(table: pd.DataFrame, log_omega, log_weights, prior: dict, tau: float,
+                  n_total: int | None = None) -> pd.DataFrame:
+    """One row per mode of ``prior`` {mode: prior probability}: ``prior``, ``posterior``
+    (share of the weights omega), ``log_evidence`` (ln Z_m at temperature ``tau`` with the
+    likelihood constants common to all modes dropped; -inf when no usable fall of the mode),
+    ``two_ln_bf`` (2 ln of the Bayes factor of the mode against the others together) and its
+    ``strength`` (Kass & Raftery 1995), ``ess`` (effective sample size of the mode's weights),
+    ``n`` (falls of the mode simulated), ``n_usable``, ``best_disc`` (its smallest D)."""
+    modes = table["param.mode"].astype(str).to_numpy()
+    lo = np.asarray(log_omega, float)
+    ok = usable_rows(table)
+    d = table["disc.total"].to_numpy(float)
+    d_min = float(d[ok].min()) if ok.any() else 0.0
+    n_total = len(table) if n_total is None else int(n_total)
+    tot = logsumexp(lo) if np.isfinite(lo).any() else -np.inf
+    lwn = np.asarray(log_weights, float)
+    rows = []
+    for m, pm in prior.items():
+        sel = modes == str(m)
+        lsum = logsumexp(lo[sel]) if np.isfinite(lo[sel]).any() else -np.inf
+        post = float(np.exp(lsum - tot)) if np.isfinite(tot) else 0.0
+        # ln Z_m: the omegas carry the offset -D_min / 2 tau
+        lz = lsum - d_min / (2 * tau) - math.log(n_total) - math.log(pm) if pm > 0 else np.nan
+        if 0 < post < 1 and 0 < pm < 1:
+            two_ln_b = 2 * (math.log(post / (1 - post)) - math.log(pm / (1 - pm)))
+        else:
+            two_ln_b = math.inf if post >= 1 else -math.inf
+        rows.append({"mode": str(m), "prior": float(pm), "posterior": post,
+                     "log_evidence": float(lz), "two_ln_bf": float(two_ln_b),
+                     "strength": _strength(two_ln_b), "ess": effective_size(lo[sel]),
+                     "n": int(sel.sum()), "n_usable": int((sel & ok).sum()),
+                     "best_disc": float(d[sel & ok].min()) if (sel & ok).any() else np.nan,
+                     "prior_weight_ess": effective_size(lwn[sel & ok])})
+    return pd.DataFrame(rows)
+
+
+def null_draws(observation, draws: int = 200_000, seed: int = 0) -> np.ndarray:
+    """``draws`` values of D for a simulated fall that is the scene's own (the measurement
+    model of ``observation``: chi-square with n_continuous degrees of freedom plus every
+    categorical report's penalty with probability 1 - confidence), fixed seed."""
+    from fallsweep.body.segments import SEGMENTS
+    from fallsweep.inverse.discrepancy import categorical_penalty
+    from fallsweep.inverse.observation import OBSERVABLE_LABELS
+
+    rng = np.random.default_rng(seed)
+    k = int(observation.n_continuous)
+    d = rng.chisquare(k, draws) if k > 0 else np.zeros(draws)
+    cats = []
+    if observation.label is not None:
+        cats.append((observation.label.confidence, len(OBSERVABLE_LABELS)))
+    if observation.head_impact is not None:
+        cats.append((observation.head_impact.confidence, 2))
+    if observation.first_impact is not None:
+        cats.append((observation.first_impact.confidence, len(SEGMENTS)))
+    for c, n_cat in cats:
+        d = d + np.where(rng.random(draws) > c, categorical_penalty(c, n_cat), 0.0)
+    return d
+
+
+def null_quantile(observation, q: float) -> float:
+    """The ``q`` quantile of :func:`null_draws` (its 0.999 quantile to about 1 %)."""
+    return float(np.quantile(null_draws(observation), q))
+
+
+def fit_check(table: pd.DataFrame, observation, alpha: float = FIT_ALPHA) -> dict:
+    """Whether any usable simulated fall explains the observation (module docstring):
+    {"explained", "best_disc", "threshold" (the 1 - alpha quantile of D for the scene's own
+    fall), "alpha", "dof" (continuous terms), "p_value" (share of the measurement model's D
+    at least the best one's, Monte Carlo), "message"}."""
+    ok = usable_rows(table)
+    best = float(table["disc.total"].to_numpy(float)[ok].min()) if ok.any() else math.inf
+    null = null_draws(observation)
+    thr = float(np.quantile(null, 1.0 - alpha))
+    p = float((np.sum(null >= best) + 1) / (null.size + 1)) if math.isfinite(best) else 0.0
+    explained = bool(best <= thr)
+    msg = ("the best simulated fall explains the evidence (D = %.3g <= %.3g)" % (best, thr)
+           if explained else
+           "no simulated fall explains the evidence: the best has D = %.3g, above %.3g, the "
+           "largest D of the scene's own fall in %.4g %% of surveys; the mode probabilities "
+           "compare poor fits (widen the prior, raise the budget, or check the observation "
+           "and its uncertainties)" % (best, thr, 100 * (1 - alpha)))
+    return {"explained": explained, "best_disc": best, "threshold": thr, "alpha": alpha,
+            "dof": int(observation.n_continuous), "p_value": p, "message": msg}

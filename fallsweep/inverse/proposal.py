@@ -11,9 +11,16 @@ Methods (fallsweep.inverse.search.inverse_search)
   differ only in a parameter their mode switches off are one fall, simulated once: ``all``
   lists every grid point, the record's ``n_simulated`` the falls simulated.
 * ``"cem"`` (default): the cross-entropy method (Rubinstein 1999) in a few rounds of whole
-  batches (:func:`round_sizes`).  Round 1 samples the prior (sobol).  After every round the
-  elites, the best ``elite_fraction`` of all unflagged falls simulated so far (at least
-  MIN_ELITES), refit the proposal (:func:`refit`): for each continuous parameter a Gaussian
+  batches (:func:`round_sizes`).  Round 1 samples the prior (sobol).  When ``mode`` is swept
+  the refinement is stratified by mode (:class:`Stratified`): every later round gives each
+  mode an equal share of its falls and each mode its own proposal, refit from that mode's own
+  elites, so a mode that fits worse at first, or whose good region is narrow, keeps being
+  explored (a single population collapses onto the first mode to find good fits:
+  issue 17 measured a true push whose region was never reached).  Stratified sampling with
+  one proposal per stratum, weighted as a deterministic mixture (Owen & Zhou 2000).  After
+  every round the elites, the best ``elite_fraction`` of all unflagged falls simulated so far
+  (of the mode, when stratified; at least MIN_ELITES), refit the proposal (:func:`refit`):
+  for each continuous parameter a Gaussian
   truncated to the prior's range, mean and sd of the elites in which the parameter acts (the
   mode rules, fallsweep.space.modes), smoothed with the previous proposal (weight SMOOTHING on
   the new fit) and kept at least MIN_SD_FRACTION of the range wide; for each categorical or
@@ -23,9 +30,10 @@ Methods (fallsweep.inverse.search.inverse_search)
   one fixed size with one ``n_steps``.
 
 Importance weights (:func:`log_weights`): prior / proposal density with the deterministic
-mixture (balance heuristic) denominator over all rounds, as in AMIS (Cornuet et al. 2012),
-over the parameters that act in each row; the posterior (fallsweep.inverse.posterior) uses
-them.  Pure NumPy/SciPy.
+mixture (balance heuristic) denominator over all rounds (and, stratified, over the modes:
+each stratum a component with its share of the round's falls), as in AMIS (Cornuet et al.
+2012), over the parameters that act in each row; the posterior (fallsweep.inverse.posterior)
+uses them.  Pure NumPy/SciPy.
 """
 
 from __future__ import annotations
@@ -43,7 +51,7 @@ from fallsweep import space as space_mod
 from fallsweep.errors import fail
 from fallsweep.space import active_mask, parameter, spec_kind
 
-__all__ = ["Marginal", "Proposal", "prior_state", "refit", "log_weights", "round_sizes",
+__all__ = ["Marginal", "Proposal", "Stratified", "prior_state", "split_counts", "refit", "log_weights", "round_sizes",
            "grid_specs", "MAX_ROUNDS", "SMOOTHING", "MIN_SD_FRACTION", "MIN_LEVEL_PROBABILITY",
            "MIN_ELITES"]
 
@@ -147,6 +155,15 @@ class Proposal:
         mu, sd = self.gauss[m.name]
         return truncnorm_logpdf(np.asarray(x, float), mu, sd, m.lo, m.hi)
 
+    def row_logpdf(self, table: pd.DataFrame, acts: Mapping) -> np.ndarray:
+        """(n,) log density of every row of ``table`` over its acting parameters (``acts``
+        {name: (n,) bool}, the mode rules)."""
+        lq = np.zeros(len(table))
+        for m in self.marginals:
+            lq += np.where(acts[m.name], self.logpdf(m, table[f"param.{m.name}"].to_numpy()),
+                           0.0)
+        return lq
+
     def sample(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         out = {}
         for m in self.marginals:
@@ -164,6 +181,54 @@ class Proposal:
         return {"kind": self.kind,
                 "gauss": {k: [float(a), float(b)] for k, (a, b) in self.gauss.items()},
                 "probs": {k: [float(p) for p in v] for k, v in self.probs.items()}}
+
+
+def split_counts(n: int, k: int) -> list[int]:
+    """``n`` falls in ``k`` equal shares (the first ``n % k`` one more)."""
+    return [n // k + (1 if i < n % k else 0) for i in range(k)]
+
+
+class Stratified:
+    """A round of the stratified refinement: every level of the ``mode`` marginal gets an
+    equal share of the falls (:func:`split_counts`) drawn from its own Proposal over the
+    other parameters (``strata`` {mode: Proposal}).  Its density, for the deterministic
+    mixture, is share(mode) x the mode's proposal over the parameters that act in it."""
+
+    kind = "stratified"
+
+    def __init__(self, mode: Marginal, strata: Mapping, counts: Mapping | None = None):
+        self.mode = mode
+        self.strata = dict(strata)
+        self.counts = dict(counts or {})
+
+    def sample(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        levels = [str(v) for v in self.mode.levels]
+        self.counts = dict(zip(levels, split_counts(n, len(levels))))
+        parts = []
+        for lev in levels:
+            k = self.counts[lev]
+            if k:
+                cols = self.strata[lev].sample(k, rng)
+                cols["mode"] = np.asarray([lev] * k, dtype=object)
+                parts.append(cols)
+        return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+
+    def row_logpdf(self, table: pd.DataFrame, acts: Mapping) -> np.ndarray:
+        modes = table["param.mode"].astype(str).to_numpy()
+        total = sum(self.counts.values())
+        out = np.full(len(table), -np.inf)
+        for lev, q in self.strata.items():
+            sel = modes == lev
+            k = self.counts.get(lev, 0)
+            if sel.any() and k > 0:
+                sub = table[sel]
+                out[sel] = math.log(k / total) + q.row_logpdf(
+                    sub, {name: a[sel] for name, a in acts.items()})
+        return out
+
+    def state(self) -> dict:
+        return {"kind": self.kind, "counts": {k: int(v) for k, v in self.counts.items()},
+                "strata": {k: q.state() for k, q in self.strata.items()}}
 
 
 def prior_state(marginals) -> tuple[dict, dict]:
@@ -214,12 +279,8 @@ def log_weights(table: pd.DataFrame, marginals, proposals, sizes) -> np.ndarray:
         lp = m.prior_logpdf(table[f"param.{m.name}"].to_numpy())
         log_prior += np.where(acts[m.name], lp, 0.0)
     total = float(sum(sizes))
-    comps = []
-    for q, n_r in zip(proposals, sizes):
-        lq = np.full(n, math.log(n_r / total))
-        for m in marginals:
-            lq += np.where(acts[m.name], q.logpdf(m, table[f"param.{m.name}"].to_numpy()), 0.0)
-        comps.append(lq)
+    comps = [math.log(n_r / total) + q.row_logpdf(table, acts)
+             for q, n_r in zip(proposals, sizes)]
     return log_prior - logsumexp(np.stack(comps), axis=0)
 
 

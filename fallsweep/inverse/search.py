@@ -1,9 +1,29 @@
 """Inverse search: which initial conditions of the prior reproduce what was found at the scene?
 
 ``inverse_search(observation, space, budget=N, method=...)`` simulates ``budget`` falls drawn
-from the prior (the sweep config's ``space`` table), scores each against the observation
-(fallsweep.inverse.discrepancy), and returns the ranked matches, an approximate posterior with
-credible intervals, and the posterior probability of each fall mode (:class:`InverseResult`).
+from the prior (the sweep config's ``space`` table, plus the nuisance parameters below),
+scores each against the observation (fallsweep.inverse.discrepancy), and returns the ranked
+matches, the posterior with credible intervals (per mode too), the evidence and posterior
+probability of each fall mode with its Bayes factor, and whether any fall explains the evidence
+at all (:class:`InverseResult`; the rules: fallsweep.inverse.posterior).
+
+Nuisance parameters (``nuisance=True``, the default): what the scene measures imperfectly or
+not at all is searched with the initial conditions and marginalised in the answer, unless the
+prior already names it (then the prior's spec is kept, a fixed value included):
+
+* ``stature_m``: truncated normal about the subject's stature, sd NUISANCE_STATURE_SD_M =
+  0.02 m (a body measured lying: cadaver length exceeds living stature by about 2.5 cm,
+  Trotter & Gleser 1952, and a reported stature is itself uncertain by a few cm), +-3 sd;
+* ``mass_kg``: truncated normal about the subject's mass, sd NUISANCE_MASS_SD_KG = 3 kg, +-3 sd
+  (the 2-3 cm / 3 kg mismatch issue 17 found enough to turn a supine rest prone);
+* ``friction``: uniform 0.35-0.65 about the contact law's 0.5 (fallsweep.body.contacts,
+  decision C3; no measured human body-to-ground friction was found, injury-dummy-contact.md
+  section 5);
+* ``ground_stiffness_scale``: uniform 0.5-2 on the environment stiffness (the head-drop fit
+  = 1, 49 CFR 572.32; floors and soft tissue differ from the certification plate).
+
+``nuisance=False`` searches the prior as written; a table {parameter: spec} replaces the
+defaults.
 
 This module is the search loop: where the chunks run (:class:`Placement`: every local device,
 or a Ray cluster), :func:`evaluate` (the engine's chunks of one fixed batch size), the rounds
@@ -31,6 +51,7 @@ import weakref
 import sys
 import time
 import uuid
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,26 +67,77 @@ from fallsweep import space as space_mod
 from fallsweep.config import SweepConfig
 from fallsweep.engine import GPU_CHUNK_MAX, Engine
 from fallsweep.scenario import Scenario
-from fallsweep.errors import fail
+from fallsweep.errors import InputError, fail
 from fallsweep.inverse.discrepancy import discrepancy
 from fallsweep.inverse.case import (CASE_KEYS, CASE_OPTIONS, METHODS, Case, check_int,
                                     check_mode_labels, check_options, load_case, resolve_config,
                                     resolve_observation)
-from fallsweep.inverse.posterior import (FLAGGED_STATUS, MIN_ACCEPTED, QUANTILES, abc_posterior,
-                                         credible_intervals, rank_candidates, usable_rows)
-from fallsweep.inverse.proposal import (MAX_ROUNDS, MIN_ELITES, Marginal, Proposal, grid_specs,
-                                        log_weights, prior_state, refit, round_sizes)
+from fallsweep.inverse.posterior import (ESS_TARGET, FLAGGED_STATUS, MIN_ACCEPTED, QUANTILES,
+                                         abc_posterior, credible_intervals, effective_size,
+                                         fit_check, likelihood_posterior, mode_evidence,
+                                         rank_candidates, usable_rows)
+from fallsweep.inverse.proposal import (MAX_ROUNDS, MIN_ELITES, Marginal, Proposal, Stratified,
+                                        grid_specs, log_weights, prior_state, refit,
+                                        round_sizes)
 from fallsweep.space import MODE_INACTIVE, active_mask, apply_mode_semantics, parameter, spec_kind
+from fallsweep.space.modes import check_modes
 
 __all__ = ["inverse_search", "InverseResult", "evaluate", "Placement", "CPU_BATCH",
            # re-exported from the parts (fallsweep.space, inverse.case, .posterior, .proposal)
            "apply_mode_semantics", "active_mask", "MODE_INACTIVE", "rank_candidates",
            "abc_posterior", "credible_intervals", "FLAGGED_STATUS", "MIN_ACCEPTED", "QUANTILES",
            "load_case", "check_options", "Case", "CASE_KEYS", "CASE_OPTIONS", "METHODS",
-           "MAX_ROUNDS", "MIN_ELITES"]
+           "MAX_ROUNDS", "MIN_ELITES", "NUISANCE", "nuisance_specs", "search_config",
+           "FitWarning"]
 
 #: falls per batched call on a CPU when the config's chunk_size is "auto"
 CPU_BATCH = 32
+#: nuisance parameters' uncertainties (module docstring)
+NUISANCE_STATURE_SD_M = 0.02
+NUISANCE_MASS_SD_KG = 3.0
+NUISANCE_FRICTION = (0.35, 0.65)
+NUISANCE_STIFFNESS_SCALE = (0.5, 2.0)
+#: the nuisance parameters searched by default
+NUISANCE = ("stature_m", "mass_kg", "friction", "ground_stiffness_scale")
+
+
+class FitWarning(UserWarning):
+    """No simulated fall explains the evidence (fallsweep.inverse.posterior.fit_check)."""
+
+
+def nuisance_specs(cfg: SweepConfig, nuisance=True) -> dict:
+    """The space specs the search adds for ``nuisance`` (True: the defaults of the module
+    docstring; False/None: none; a table {parameter: spec}: those), leaving out every
+    parameter the config's prior already names."""
+    if nuisance is False or nuisance is None:
+        return {}
+    if nuisance is True:
+        s, m = cfg.subject.stature_m, cfg.subject.mass_kg
+        sd_s, sd_m = NUISANCE_STATURE_SD_M, NUISANCE_MASS_SD_KG
+        out = {"stature_m": {"dist": "truncnormal", "mean": s, "sd": sd_s,
+                             "range": [round(s - 3 * sd_s, 6), round(s + 3 * sd_s, 6)]},
+               "mass_kg": {"dist": "truncnormal", "mean": m, "sd": sd_m,
+                           "range": [round(m - 3 * sd_m, 6), round(m + 3 * sd_m, 6)]},
+               "friction": {"range": list(NUISANCE_FRICTION)},
+               "ground_stiffness_scale": {"range": list(NUISANCE_STIFFNESS_SCALE)}}
+    else:
+        out = {str(k): v for k, v in nuisance.items()}
+    return {k: v for k, v in out.items() if k not in cfg.space}
+
+
+def search_config(cfg: SweepConfig, nuisance=True) -> SweepConfig:
+    """The config the search runs: ``cfg`` with the nuisance specs added to its prior (its hash
+    names the result; ``fallsweep inverse`` checks the destination with it)."""
+    extra = nuisance_specs(cfg, nuisance)
+    if not extra:
+        return cfg
+    from fallsweep.config import load_config
+    raw = cfg.to_dict()
+    raw["space"] = {**raw["space"], **extra}
+    try:
+        return load_config(raw)
+    except ValueError as exc:
+        raise type(exc)(f"nuisance: {exc}") from None
 
 
 # --------------------------------------------------------------------------------------------
@@ -167,6 +239,22 @@ class InverseResult:
     def best(self) -> pd.Series:
         return self.ranked.iloc[0]
 
+    @property
+    def evidence(self) -> pd.DataFrame:
+        """One row per mode: prior, posterior, ln evidence, 2 ln Bayes factor against the
+        other modes and its strength, ESS (fallsweep.inverse.posterior.mode_evidence)."""
+        return pd.DataFrame(self.record["inverse"].get("evidence") or [])
+
+    @property
+    def fit(self) -> dict:
+        """The goodness-of-fit check (fallsweep.inverse.posterior.fit_check)."""
+        return dict(self.record["inverse"].get("fit") or {})
+
+    @property
+    def explained(self) -> bool:
+        """Whether the best simulated fall explains the evidence (the fit check)."""
+        return bool(self.fit.get("explained", False))
+
     def save(self, directory, *, overwrite: bool = False) -> Path:
         """Write all / ranked / posterior / intervals as Parquet (the record in each file's
         metadata) and ``inverse.json`` (record, mode probabilities, intervals, best matches)
@@ -190,6 +278,7 @@ class InverseResult:
                     if c in ("search.rank", "sample_id", "disc.total", "status")
                     or c.startswith(("param.", "disc."))]
             summary = {"record": meta, "mode_probabilities": self.mode_probabilities,
+                       "fit": self.fit, "evidence": self.evidence.to_dict("records"),
                        "categorical_probabilities": self.categorical_probabilities,
                        "intervals": self.intervals.to_dict("records"),
                        "ranked": self.ranked[show].to_dict("records")}
@@ -302,7 +391,8 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
                    top_k: int = 10, config=None, unknown_facing: bool = False,
                    batch_size: int | None = None, rounds: int | None = None,
                    elite_fraction: float = 0.2, accept_fraction: float = 0.2,
-                   accept_threshold: float | None = None, progress: bool = False,
+                   accept_threshold: float | None = None, posterior: str = "likelihood",
+                   ess_target: float = ESS_TARGET, nuisance=True, progress: bool = False,
                    devices="all", ray_address: str | None = None) -> InverseResult:
     """Search the prior for the falls that best reproduce ``observation``.
 
@@ -314,8 +404,12 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     (fallsweep.inverse.proposal).  seed: seed of every sampling step.  top_k: rows of ``ranked``.
     unknown_facing: discrepancy invariant to left/right mirroring.  batch_size: falls per
     compiled call (default: the config's chunk_size, or CPU_BATCH on a CPU).  rounds: CEM rounds
-    (default: min(MAX_ROUNDS, batches)).  elite_fraction: CEM elites.  accept_fraction /
-    accept_threshold: the ABC rule.  progress: one line per round on stderr.  devices /
+    (default: min(MAX_ROUNDS, batches)).  elite_fraction: CEM elites.  posterior:
+    "likelihood" (default) or "abc" (fallsweep.inverse.posterior); ess_target: the likelihood
+    rule's effective sample size; accept_fraction / accept_threshold: the ABC rule.  nuisance:
+    True (default), False or a table of specs (module docstring).  A result whose best fall
+    does not explain the evidence warns (FitWarning) and says so in ``fit``.
+    progress: one line per round on stderr.  devices /
     ray_address: where the chunks run, as for fallsweep.sweep.run_sweep (every local device by
     default; the ranked table does not depend on it).
     Raises fallsweep.errors.InputError, a ValueError (one line naming the argument or field),
@@ -327,7 +421,11 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     o = check_options(dict(budget=budget, method=method, seed=seed, top_k=top_k,
                            unknown_facing=unknown_facing, batch_size=batch_size, rounds=rounds,
                            elite_fraction=elite_fraction, accept_fraction=accept_fraction,
-                           accept_threshold=accept_threshold))
+                           accept_threshold=accept_threshold, posterior=posterior,
+                           ess_target=ess_target, nuisance=nuisance))
+    added = sorted(nuisance_specs(cfg, o["nuisance"]))
+    cfg = search_config(cfg, o["nuisance"])
+    check_modes(cfg.space, "space")                 # nested modes, labels without rules: warned
     budget, seed, top_k = o["budget"], o["seed"], o["top_k"]
     elite_fraction, accept_fraction = o["elite_fraction"], o["accept_fraction"]
     rom = cfg.simulation.rom_set
@@ -363,9 +461,20 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     tables, proposals, timing, simulated = [], [], [], []
     gauss, probs = prior_state(marginals)
     proposal = Proposal(marginals, "prior")
+    mode_m = next((m for m in marginals if m.name == "mode"), None)
+    stratified = method == "cem" and mode_m is not None and len(mode_m.levels) >= 2
+    others = [m for m in marginals if m.name != "mode"]
+    stratum = ({str(lev): Proposal(others, "gauss", *prior_state(others))
+                for lev in mode_m.levels} if stratified else {})
     grid_ranges = None
     if method == "grid":
-        rows0, grid_ranges = grid_specs(specs, marginals, budget, rom)
+        try:
+            rows0, grid_ranges = grid_specs(specs, marginals, budget, rom)
+        except InputError as exc:
+            if not added:
+                raise
+            raise InputError(f"{exc} (with the nuisance parameters {', '.join(added)}; "
+                             f"nuisance = false grids the prior as written)") from None
         sizes = [len(rows0)]
         proposal = Proposal(marginals, "uniform", gauss=grid_ranges)
     try:
@@ -396,7 +505,15 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
                 best = usable["disc.total"].min() if len(usable) else float("nan")
                 print(f"round {r + 1}/{len(sizes)}: {n_sim} falls in {dt:.1f} s, best "
                       f"D = {best:.3g}", file=sys.stderr)
-            if method == "cem" and r < len(sizes) - 1:
+            if stratified and r < len(sizes) - 1:
+                for lev, prev in list(stratum.items()):
+                    sub = usable[usable["param.mode"].astype(str) == lev]
+                    n_el = max(min(MIN_ELITES, len(sub)), math.ceil(elite_fraction * len(sub)))
+                    elites = sub.sort_values("disc.total", kind="stable").head(n_el)
+                    if len(elites):
+                        stratum[lev] = refit(others, prev.gauss, prev.probs, elites)
+                proposal = Stratified(mode_m, stratum)
+            elif method == "cem" and r < len(sizes) - 1:
                 n_el = max(min(MIN_ELITES, len(usable)), math.ceil(elite_fraction * len(usable)))
                 elites = usable.sort_values("disc.total", kind="stable").head(n_el)
                 prev_g = gauss if proposal.kind == "prior" else proposal.gauss
@@ -411,12 +528,19 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     logw = log_weights(table, marginals, proposals, [len(t) for t in tables])
     table["search.flagged"] = flagged
     table["search.log_weight"] = logw
-    post, eps = abc_posterior(table, logw, accept_fraction=accept_fraction,
-                              accept_threshold=accept_threshold)
+    info = {}
+    if o["posterior"] == "abc":
+        post, eps = abc_posterior(table, logw, accept_fraction=accept_fraction,
+                                  accept_threshold=accept_threshold)
+        acc = table["sample_id"].isin(post["sample_id"]).to_numpy()
+        lo_all = np.where(acc, logw, -np.inf)
+        tau = float("nan")
+    else:
+        post, info = likelihood_posterior(table, logw, ess_target=o["ess_target"])
+        eps, tau, lo_all = float("nan"), info["tau"], info["log_omega"]
     table["search.accepted"] = table["sample_id"].isin(post["sample_id"]).to_numpy()
     ranked = rank_candidates(table, top_k)
 
-    mode_m = next((m for m in marginals if m.name == "mode"), None)
     mode_levels = list(mode_m.levels) if mode_m is not None else []
     numeric = [m.name for m in marginals if not m.categorical]
     ranges = {m.name: ((grid_ranges or {}).get(m.name) or
@@ -432,7 +556,14 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     if "mode" in specs and spec_kind(specs["mode"]) == "fixed":
         cat_probs["mode"] = {specs["mode"]["value"]: 1.0}
     mode_probs = cat_probs.get("mode", {})
-
+    evidence = []
+    if mode_m is not None and o["posterior"] == "likelihood" and len(post):
+        prior_m = {str(lev): float(np.exp(mode_m.prior_logpdf([lev])[0]))
+                   for lev in mode_m.levels}
+        evidence = mode_evidence(table, lo_all, logw, prior_m, tau).to_dict("records")
+    fit = fit_check(table, obs)
+    if not fit["explained"]:
+        warnings.warn(fit["message"], FitWarning, stacklevel=2)
     wall = time.perf_counter() - t_start
     w = post["search.weight"].to_numpy(float)
     statuses = table["status"].value_counts().to_dict()
@@ -448,10 +579,20 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
             "batch_size": batch, "round_sizes": [len(t) for t in tables],
             "n_simulated": int(sum(simulated)),
             "unknown_facing": bool(unknown_facing), "elite_fraction": elite_fraction,
-            "accept": {"rule": "threshold" if accept_threshold is not None else "quantile",
-                       "accept_fraction": accept_fraction, "min_accepted": MIN_ACCEPTED,
-                       "eps": eps, "n_accepted": int(len(post)),
-                       "ess": float(w.sum() ** 2 / np.sum(w ** 2)) if w.size else 0.0},
+            "posterior": o["posterior"],
+            "accept": ({"rule": "likelihood", "tau": tau, "ess_target": o["ess_target"],
+                        "sd_scale": math.sqrt(tau) if math.isfinite(tau) else None,
+                        "n_accepted": int(len(post)),
+                        "ess": float(w.sum() ** 2 / np.sum(w ** 2)) if w.size else 0.0}
+                       if o["posterior"] == "likelihood" else
+                       {"rule": "threshold" if accept_threshold is not None else "quantile",
+                        "accept_fraction": accept_fraction, "min_accepted": MIN_ACCEPTED,
+                        "eps": eps, "n_accepted": int(len(post)),
+                        "ess": float(w.sum() ** 2 / np.sum(w ** 2)) if w.size else 0.0}),
+            "evidence": evidence,
+            "fit": fit,
+            "stratified": bool(stratified),
+            "nuisance": added,
             "flagged": {s: int(statuses.get(s, 0)) for s in FLAGGED_STATUS},
             "status_counts": {str(k): int(v) for k, v in statuses.items()},
             "proposals": [q.state() for q in proposals],

@@ -18,8 +18,9 @@ Python + NumPy/pandas (SciPy for the plans); never imports JAX or MuJoCo.
 """
 
 from fallsweep.space.modes import (LAUNCH_VELOCITIES, MODE_INACTIVE, PUSH_PARAMETERS,
-                                   active_mask, apply_mode_semantics, check_mode_labels,
-                                   inactive_in)
+                                   ModeWarning, active_mask, apply_mode_semantics,
+                                   check_mode_labels, check_modes, inactive_in,
+                                   overlapping_modes)
 from fallsweep.space.plans import PLANS, SamplePlan, grid_size, sample
 from fallsweep.space.registry import (DEFAULTS, PARAMETER_FAMILIES, PARAMETERS, Param,
                                       parameter, parameter_names)
@@ -28,7 +29,7 @@ from fallsweep.space.specs import (DISTS, MAX_FALLS, NORMAL_SD_MARGIN, SPEC_KEYS
                                    validate_space)
 
 __all__ = [
-    "check_mode_labels",
+    "check_mode_labels", "check_modes", "overlapping_modes", "ModeWarning",
     "Param", "PARAMETERS", "PARAMETER_FAMILIES", "DEFAULTS", "parameter", "parameter_names",
     "SPEC_KEYS", "DISTS", "NORMAL_SD_MARGIN", "MAX_FALLS", "validate_space", "spec_kind",
     "spec_support", "check_value", "check_spec", "flatten_space",

@@ -21,13 +21,25 @@ parameter carries no information about itself: the inverse search's refits, weig
 intervals use only the rows where it acts (:func:`active_mask`).  Only the columns present
 are changed: an absent parameter already takes its default.
 
+Nested modes (:func:`check_modes`, warned by every sweep and inverse search): two modes
+overlap when one fall is possible in both, i.e. every parameter that one switches off and the
+other does not can take its default in the prior.  A ``jump`` whose ``vz_mps`` can be 0 is a
+``walk_off``; a ``push`` whose ``push_force_N`` can be 0 and whose velocities can all be 0 is
+a standing ``walk_off``.  Then their probabilities share the same falls, and the warning says
+which range to move off the default (e.g. ``vz_mps = { range = [0.5, 2.5] }`` for jumps:
+walk_off ignores it).  A label no rule knows (``slip``) is warned once too: every parameter
+acts in it.
+
 Pure NumPy/pandas.
 """
 
 from __future__ import annotations
 
 import difflib
+import itertools
+import math
 import re
+import warnings
 from collections.abc import Mapping
 
 import numpy as np
@@ -37,7 +49,8 @@ from fallsweep.errors import fail, show
 
 from fallsweep.space.registry import PARAMETERS
 
-__all__ = ["check_mode_labels", "MODE_INACTIVE", "PUSH_PARAMETERS", "LAUNCH_VELOCITIES", "apply_mode_semantics",
+__all__ = ["check_mode_labels", "check_modes", "overlapping_modes", "ModeWarning",
+           "MODE_INACTIVE", "PUSH_PARAMETERS", "LAUNCH_VELOCITIES", "apply_mode_semantics",
            "active_mask", "inactive_in"]
 
 #: every parameter of the external push
@@ -128,3 +141,69 @@ def check_mode_labels(space: Mapping, key: str = "space.mode") -> None:
             fail(k, f"{show(label)} is not a mode with rules but looks like {rule!r} (which "
                     f"switches off {what}); write {rule!r}, or a label unlike "
                     f"{', '.join(MODE_INACTIVE)} for a mode in which every parameter acts")
+
+
+class ModeWarning(UserWarning):
+    """Modes that overlap, or a mode label without rules (:func:`check_modes`)."""
+
+
+def _admits_default(spec, name: str) -> bool:
+    """Whether the (canonical) spec of ``name`` (None: absent) can give its default."""
+    d = PARAMETERS[name].default
+    if spec is None or d is None:
+        return True
+    if "value" in spec:
+        v = spec["value"]
+        return v == d if isinstance(d, str) else math.isclose(float(v), float(d), abs_tol=1e-12)
+    if "values" in spec:
+        return any((v == d) if isinstance(d, str) else
+                   math.isclose(float(v), float(d), abs_tol=1e-12) for v in spec["values"])
+    if isinstance(d, str):
+        return True
+    if "grid" in spec:
+        lo, hi, n = spec["grid"]
+        return any(math.isclose(float(x), float(d), abs_tol=1e-9)
+                   for x in np.linspace(lo, hi, int(n)))
+    if "range" in spec:
+        lo, hi = spec["range"]
+        return lo <= d <= hi
+    return True                                    # a normal: every value of the bounds
+
+
+def overlapping_modes(space: Mapping) -> list[tuple[str, str, tuple[str, ...]]]:
+    """(mode a, mode b, what to move) for every pair of rule modes of the space's ``mode``
+    levels that share falls: every parameter switched off in one and not in the other admits
+    its default.  ``what to move``: the parameters whose range decides it."""
+    spec = space.get("mode") if isinstance(space, Mapping) else None
+    if not isinstance(spec, Mapping) or "values" not in spec:
+        return []
+    labels = [v for v in dict.fromkeys(spec["values"]) if v in MODE_INACTIVE]
+    out = []
+    for a, b in itertools.combinations(labels, 2):
+        sa, sb = set(MODE_INACTIVE[a]), set(MODE_INACTIVE[b])
+        diff = tuple(sorted((sa - sb) | (sb - sa)))
+        if all(_admits_default(space.get(n), n) for n in diff):
+            out.append((a, b, diff))
+    return out
+
+
+def check_modes(space: Mapping, key: str = "space") -> None:
+    """Warn (ModeWarning) about overlapping modes (:func:`overlapping_modes`) and about mode
+    labels no rule knows (every parameter acts in them)."""
+    spec = space.get("mode") if isinstance(space, Mapping) else None
+    if not isinstance(spec, Mapping):
+        return
+    labels = [spec["value"]] if "value" in spec else list(spec.get("values") or ())
+    for label in labels:
+        if isinstance(label, str) and label not in MODE_INACTIVE:
+            warnings.warn(f"{key}.mode: {label!r} has no mode rule, so every parameter acts "
+                          f"in it (rules: {', '.join(MODE_INACTIVE)}; fallsweep.space.modes)",
+                          ModeWarning, stacklevel=3)
+    hints = {"vz_mps": "vz_mps > 0 for a jump", "push_force_N": "push_force_N > 0 for a push"}
+    for a, b, diff in overlapping_modes(space):
+        hint = next((hints[n] for n in ("vz_mps", "push_force_N") if n in diff), None)
+        shown = ", ".join(diff[:4]) + (f" and {len(diff) - 4} more" if len(diff) > 4 else "")
+        warnings.warn(f"{key}.mode: modes {a!r} and {b!r} overlap: with {shown} at their "
+                      f"defaults a fall is both, so their probabilities share it; keep the "
+                      f"ranges off the defaults" + (f" (e.g. {hint})" if hint else ""),
+                      ModeWarning, stacklevel=3)
