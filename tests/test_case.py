@@ -72,6 +72,12 @@ BAD_CASES = [
     (GOOD + '[observation.positions]\nhead = { x_m = 1e308, sd_m = 0.1 }\n',
      "observation.positions.head.x_m", "exceeds the allowed"),
     ('sweep = 5\n[observation]\nlabel = "prone"\n', "sweep", "expected a table"),
+    # issue 17: the posterior rule, its ESS target, the nuisance parameters
+    (GOOD + '[inverse]\nposterior = "kernel"\n', "inverse.posterior", "allowed: likelihood, abc"),
+    (GOOD + '[inverse]\ness_target = 0.5\n', "inverse.ess_target", "number >= 1"),
+    (GOOD + '[inverse]\nnuisance = "yes"\n', "inverse.nuisance", "true, false or a table"),
+    (GOOD + '[inverse.nuisance]\nfriction = { range = [0.3, 9.0] }\n',
+     "inverse.nuisance.friction.range", "exceeds the allowed"),
 ]
 
 

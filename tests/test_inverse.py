@@ -472,3 +472,91 @@ def test_search_recovers_a_known_condition(truths, i, mode, search_seed):
     inv = out.record["inverse"]
     assert sum(inv["flagged"].values()) == out.all["status"].isin(S.FLAGGED_STATUS).sum()
     assert inv["n_simulated"] == BUDGET and inv["batch_size"] == BATCH
+
+
+# --------------------------------------------------------------------------------------------
+# The posterior's answer: mode evidence, the fit check, one definition of the modes
+# --------------------------------------------------------------------------------------------
+
+def test_mode_evidence_and_bayes_factors_on_a_synthetic_model(fake_engine):
+    """A push observed: the push mode carries the evidence (posterior share, Bayes factor
+    against the other modes) and every mode was explored with its own share of the falls."""
+    truth = truth_rows("push", seed=43)
+    obs = Observation.from_result(fake_results(truth).iloc[0], sd_m=0.1, label_confidence=0.9)
+    res = S.inverse_search(obs, SCENE, budget=BUDGET, seed=6, batch_size=BATCH)
+    ev = res.evidence.set_index("mode")
+    assert set(ev.index) == {"walk_off", "push"}
+    assert ev["posterior"].sum() == pytest.approx(1.0)
+    assert ev.loc["push", "posterior"] == pytest.approx(res.mode_probabilities["push"])
+    assert res.mode_probabilities["push"] >= 0.9
+    # 2 ln B of the push against the rest follows from the posterior and prior odds
+    p = ev.loc["push", "posterior"]
+    assert ev.loc["push", "two_ln_bf"] == pytest.approx(2 * math.log(p / (1 - p)), rel=1e-9)
+    assert ev.loc["push", "log_evidence"] > ev.loc["walk_off", "log_evidence"]
+    assert ev.loc["push", "strength"] in ("strong", "very strong", "positive")
+    assert (ev["n"] >= BATCH).all()                       # each mode explored
+    assert res.explained and res.fit["best_disc"] <= res.fit["threshold"]
+    summary = res.record["inverse"]
+    assert summary["evidence"] and summary["fit"]["explained"]
+
+
+def test_fit_check_fires_on_an_impossible_observation(fake_engine, tmp_path, capsys):
+    """No fall of the synthetic model ends 40 m out: the result says the evidence is not
+    explained (a warning, fit["explained"] False, the CLI's WARNING line)."""
+    obs = Observation(positions={"head": {"x_m": 40.0, "y_m": 0.0, "z_m": 0.1, "sd_m": 0.15}},
+                      label={"value": "supine", "confidence": 0.9})
+    with pytest.warns(S.FitWarning, match="no simulated fall explains the evidence"):
+        res = S.inverse_search(obs, SCENE, budget=64, seed=1, batch_size=BATCH)
+    assert not res.explained
+    f = res.fit
+    assert f["best_disc"] > f["threshold"] and f["p_value"] < f["alpha"] and f["dof"] == 3
+    # the threshold is the measurement model's own 99.9 % quantile: chi-square(3) ~ 16.3, plus
+    # the label penalty in 10 % of surveys
+    assert 16.0 < f["threshold"] < 25.0
+    # an explainable observation passes
+    ok = Observation(positions={"head": {"x_m": 2.0, "y_m": 0.0, "z_m": 0.1, "sd_m": 0.15}})
+    assert S.inverse_search(ok, SCENE, budget=64, seed=1, batch_size=BATCH).explained
+    # the CLI says it in one WARNING line
+    case = tmp_path / "far.toml"
+    case.write_text(
+        'name = "far"\n[inverse]\nbudget = 64\nbatch_size = 32\n'
+        '[sweep]\nchunk_size = 32\n[sweep.simulation]\nduration_s = 2.0\n'
+        '[sweep.environment]\nplatform_height_m = 1.0\nplatform_edge_x_m = 0.3\n'
+        '[sweep.space]\nmode = { values = ["walk_off", "push"] }\n'
+        'vx_mps = { range = [0.0, 1.4] }\npush_force_N = { range = [100.0, 600.0] }\n'
+        'push_t0_s = 0.05\npush_duration_s = 0.2\npitch_deg = { range = [0.0, 10.0] }\n'
+        '[observation.positions]\nhead = { x_m = 40.0, z_m = 0.1, sd_m = 0.15 }\n')
+    assert main(["inverse", str(case), "--output-dir", str(tmp_path / "o"), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "WARNING: no simulated fall explains the evidence" in out
+    saved = json.loads((tmp_path / "o" / "far" / "inverse.json").read_text())
+    assert saved["fit"]["explained"] is False
+
+
+def test_mode_rules_are_the_same_in_sweeps_and_in_the_inverse_search(fake_engine, monkeypatch):
+    """One definition of the modes: the falls the inverse search simulates are the rows a sweep
+    of the same space samples (the rules applied by fallsweep.space.sample), and applying the
+    rules again changes nothing."""
+    from fallsweep import space as space_mod
+    seen = []
+
+    def spy(engine, params, n_steps, batch):
+        seen.append(params.copy())
+        return fake_results(params)
+
+    monkeypatch.setattr(S, "evaluate", spy)
+    obs = Observation(positions={"head": {"x_m": 2.0, "sd_m": 0.2}})
+    S.inverse_search(obs, SCENE, budget=64, method="sobol", seed=3, batch_size=BATCH,
+                     nuisance=False)
+    cfg = load_config(SCENE)
+    swept = space_mod.sample(cfg.space, "sobol", 64, 3, cfg.simulation.rom_set)
+    got = pd.concat(seen, ignore_index=True)
+    pd.testing.assert_frame_equal(got[swept.columns].reset_index(drop=True),
+                                  swept.reset_index(drop=True), check_dtype=False)
+    pd.testing.assert_frame_equal(S.apply_mode_semantics(got), got)
+
+
+def test_package_exports_the_inverse_search():
+    import fallsweep
+    assert fallsweep.inverse_search is S.inverse_search
+    assert fallsweep.load_case is S.load_case and "inverse_search" in fallsweep.__all__

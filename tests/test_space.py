@@ -361,3 +361,31 @@ def test_a_truncnormal_mean_far_outside_its_range_is_refused():
     ok = {"name": "t", "space": {"push_force_N": {"dist": "truncnormal", "mean": 120.0, "sd": 10.0,
                                                   "range": [0.0, 100.0]}}}
     assert load_config(ok).space["push_force_N"]["mean"] == 120.0
+
+
+def test_overlapping_modes_are_found_and_warned():
+    """Two modes overlap when every parameter one switches off and the other does not can take
+    its default: a jump whose vz can be 0 is a walk_off; a push whose force can be 0 with all
+    velocities possibly 0 is a standing walk_off."""
+    from fallsweep.space import ModeWarning, check_modes, overlapping_modes
+    from fallsweep.space.specs import validate_space
+    base = {"mode": {"values": ["walk_off", "jump", "push"]}, "vx_mps": {"range": [0.2, 1.4]},
+            "push_force_N": {"range": [100.0, 600.0]}}
+    # vz absent: every jump is a walk_off (vz defaults to 0)
+    pairs = {(a, b) for a, b, _ in overlapping_modes(validate_space(base))}
+    assert pairs == {("walk_off", "jump")}
+    sp = validate_space({**base, "vz_mps": {"range": [0.5, 2.0]}})
+    assert overlapping_modes(sp) == []
+    # a force range from 0 and velocities that may be 0: push and walk_off share falls
+    sp = validate_space({**base, "vz_mps": {"range": [0.5, 2.0]}, "vx_mps": {"range": [0, 1]},
+                         "push_force_N": {"range": [0.0, 600.0]}})
+    assert {(a, b) for a, b, _ in overlapping_modes(sp)} == {("walk_off", "push")}
+    with pytest.warns(ModeWarning, match=r"^space\.mode: modes 'walk_off' and 'push' overlap"):
+        check_modes(sp)
+    with pytest.warns(ModeWarning, match=r"'slip' has no mode rule, so every parameter acts"):
+        check_modes(validate_space({"mode": {"values": ["slip", "push"]},
+                                    "push_force_N": {"range": [100.0, 600.0]}}))
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_modes(validate_space({**base, "vz_mps": {"range": [0.5, 2.0]}}))   # silent
