@@ -5,7 +5,7 @@ from the side, walk-offs and jumps, from platforms of 1.5, 3 and 6 m and at grou
 case of model mismatch (the truth's body 2.5 cm taller and 3 kg heavier than the case states,
 and simulated with a 10x finer step tolerance); one case whose evidence no fall explains (the
 body found 9 m out from a 1.5 m platform).  Each case: the truth is simulated, its final head
-and pelvis positions (sd 0.15 m), final label (confidence 0.9) and head impact (> 10 kN,
+and pelvis positions (``--landmarks``; sd 0.15 m), final label (confidence 0.9) and head impact (> 10 kN,
 confidence 0.9) are the observation, and ``fallsweep.inverse_search`` searches a prior of three
 modes (walk_off, push, jump) with the default nuisance parameters.
 
@@ -128,9 +128,10 @@ def evaluate_case(name, mode, height, row, extra, args):
         truth = None
     else:
         truth = truth_fall(row, height, args.backend, args.batch, extra.get("tolerance_m"))
-        obs = Observation.from_result(truth, landmarks=("head", "pelvis"), sd_m=0.15,
+        obs = Observation.from_result(truth, landmarks=tuple(args.landmarks.split(",")), sd_m=0.15,
                                       label_confidence=0.9, head_impact_threshold_N=10000.0,
-                                      head_impact_confidence=0.9)
+                                      head_impact_confidence=0.9,
+                                      first_impact_confidence=args.first_impact or None)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = S.inverse_search(obs, scene(height, args.backend, args.batch), budget=args.budget,
@@ -142,8 +143,13 @@ def evaluate_case(name, mode, height, row, extra, args):
                                                             "final.")) or c in ("sample_id",
                                                                                 "status")]
         res.all[keep].to_parquet(d / f"{name}.parquet")
+        fin = ({} if truth is None else
+               {k: (v if isinstance(v, str) else float(v)) for k, v in truth.items()
+                if k.startswith(("final.", "injury.head.peak", "impact.first"))
+                or k == "status"})
         (d / f"{name}.json").write_text(json.dumps({"observation": obs.to_dict(),
-                                                    "truth": row}, default=float))
+                                                    "truth": row, "truth_result": fin},
+                                                   default=float))
     probs = res.mode_probabilities
     top = max(probs, key=probs.get)
     # the earlier rule on the same falls
@@ -219,6 +225,10 @@ def main():
     ap.add_argument("--only", default="", help="comma-separated case names")
     ap.add_argument("--out", default="bench/inverse_recovery.json")
     ap.add_argument("--tables-dir", default="", help="write every case's scored falls here")
+    ap.add_argument("--first-impact", type=float, default=0.0,
+                    help="observe the first segment to hit, with this confidence (0: not)")
+    ap.add_argument("--landmarks", default="head,pelvis",
+                    help="observed final positions (comma-separated segments or aliases)")
     args = ap.parse_args()
     import jax
     rows = []
@@ -242,6 +252,7 @@ def main():
             "processor": platform.processor() or platform.machine(),
             "device": str(jax.devices()[0]), "backend": args.backend, "budget": args.budget,
             "batch": args.batch, "search_seed": args.seed, "case_seed": SEED,
+            "landmarks": args.landmarks, "first_impact_confidence": args.first_impact,
             "command": " ".join(sys.argv), "wall_s": time.perf_counter() - t0}
     Path(args.out).write_text(json.dumps({"meta": meta, "summary": summary, "cases": rows},
                                          indent=1, default=float))

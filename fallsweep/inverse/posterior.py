@@ -37,8 +37,10 @@ modes dropped, so ratios are exact), the posterior probability of the mode is it
 sum omega, and the Bayes factor of m against the other modes together is
 B_m = [P(m | obs) / (1 - P(m | obs))] / [P(m) / (1 - P(m))], read on the scale of Kass &
 Raftery (1995, 2 ln B: < 2 not worth more than a bare mention, 2-6 positive, 6-10 strong,
-> 10 very strong).  Each mode's effective sample size is reported: evidence resting on a few
-falls is uncertain.
+> 10 very strong).  Each mode's effective sample size is reported, and the Monte Carlo
+uncertainty of its probability: the 5-95 % range over BOOTSTRAP_DRAWS bootstrap resamples of
+the simulated falls (Efron & Tibshirani 1993): evidence resting on a few falls is uncertain,
+and says so.
 
 Goodness of fit (:func:`fit_check`): when the simulator at the true initial condition
 reproduced the scene, D would follow the distribution of the measurement model itself:
@@ -94,6 +96,9 @@ ESS_FRACTION = 0.1
 TAU_MAX = 100.0
 #: level of the goodness-of-fit check: P(D > threshold | the scene's own fall) = FIT_ALPHA
 FIT_ALPHA = 1e-3
+#: bootstrap resamples of the mode probabilities' Monte Carlo interval, and their seed
+BOOTSTRAP_DRAWS = 200
+BOOTSTRAP_SEED = 0
 #: the posterior rules (module docstring)
 POSTERIOR_RULES = ("likelihood", "abc")
 #: weights below this share of the largest are left out of the posterior table
@@ -257,7 +262,8 @@ def _strength(two_ln_b: float) -> str:
 def mode_evidence(table: pd.DataFrame, log_omega, log_weights, prior: dict, tau: float,
                   n_total: int | None = None) -> pd.DataFrame:
     """One row per mode of ``prior`` {mode: prior probability}: ``prior``, ``posterior``
-    (share of the weights omega), ``log_evidence`` (ln Z_m at temperature ``tau`` with the
+    (share of the weights omega) with its bootstrap 5-95 % range ``posterior_q05`` /
+    ``posterior_q95``, ``log_evidence`` (ln Z_m at temperature ``tau`` with the
     likelihood constants common to all modes dropped; -inf when no usable fall of the mode),
     ``two_ln_bf`` (2 ln of the Bayes factor of the mode against the others together) and its
     ``strength`` (Kass & Raftery 1995), ``ess`` (effective sample size of the mode's weights),
@@ -270,6 +276,19 @@ def mode_evidence(table: pd.DataFrame, log_omega, log_weights, prior: dict, tau:
     n_total = len(table) if n_total is None else int(n_total)
     tot = logsumexp(lo) if np.isfinite(lo).any() else -np.inf
     lwn = np.asarray(log_weights, float)
+    # Monte Carlo uncertainty of the mode probabilities: bootstrap over the simulated falls
+    # (Efron & Tibshirani 1993), the weights' temperature held
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    fin = np.isfinite(lo)
+    om = np.where(fin, np.exp(lo - (lo[fin].max() if fin.any() else 0.0)), 0.0)
+    onehot = {str(m): (modes == str(m)).astype(float) for m in prior}
+    boot = {m: [] for m in onehot}
+    n = len(lo)
+    for _ in range(BOOTSTRAP_DRAWS if fin.any() else 0):
+        c = rng.multinomial(n, np.full(n, 1.0 / n)) * om
+        tot_b = c.sum()
+        for m, oh in onehot.items():
+            boot[m].append(float((c * oh).sum() / tot_b) if tot_b > 0 else np.nan)
     rows = []
     for m, pm in prior.items():
         sel = modes == str(m)
@@ -281,7 +300,9 @@ def mode_evidence(table: pd.DataFrame, log_omega, log_weights, prior: dict, tau:
             two_ln_b = 2 * (math.log(post / (1 - post)) - math.log(pm / (1 - pm)))
         else:
             two_ln_b = math.inf if post >= 1 else -math.inf
+        bq = (np.nanquantile(boot[str(m)], [0.05, 0.95]) if boot[str(m)] else [np.nan, np.nan])
         rows.append({"mode": str(m), "prior": float(pm), "posterior": post,
+                     "posterior_q05": float(bq[0]), "posterior_q95": float(bq[1]),
                      "log_evidence": float(lz), "two_ln_bf": float(two_ln_b),
                      "strength": _strength(two_ln_b), "ess": effective_size(lo[sel]),
                      "n": int(sel.sum()), "n_usable": int((sel & ok).sum()),
