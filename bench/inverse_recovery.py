@@ -140,8 +140,8 @@ def evaluate_case(name, mode, height, row, extra, args):
         d = Path(args.tables_dir)
         d.mkdir(parents=True, exist_ok=True)
         keep = [c for c in res.all.columns if c.startswith(("param.", "disc.", "search.",
-                                                            "final.")) or c in ("sample_id",
-                                                                                "status")]
+                                                            "final.head.", "final.lower_torso."))
+                or c in ("sample_id", "status")]
         res.all[keep].to_parquet(d / f"{name}.parquet")
         fin = ({} if truth is None else
                {k: (v if isinstance(v, str) else float(v)) for k, v in truth.items()
@@ -233,6 +233,18 @@ def main():
     import jax
     rows = []
     t0 = time.perf_counter()
+    meta = {"date": time.strftime("%Y-%m-%d"), "machine": platform.node(),
+            "processor": platform.processor() or platform.machine(),
+            "device": str(jax.devices()[0]), "backend": args.backend, "budget": args.budget,
+            "batch": args.batch, "search_seed": args.seed, "case_seed": SEED,
+            "landmarks": args.landmarks, "first_impact_confidence": args.first_impact,
+            "command": " ".join(sys.argv)}
+
+    def write():                      # after every case: a killed run keeps what it did
+        meta["wall_s"] = time.perf_counter() - t0
+        Path(args.out).write_text(json.dumps({"meta": meta, "summary": summarise(rows),
+                                              "cases": rows}, indent=1, default=float))
+
     for c in cases():
         if args.only and c[0] not in args.only.split(","):
             continue
@@ -246,16 +258,9 @@ def main():
               f"cov {sum(c['inside'] for c in r.get('intervals', []))}/"
               f"{len(r.get('intervals', []))} tau {r['tau']:.2f} {r['wall_s']:.0f} s",
               flush=True)
-    summary = summarise(rows)
-    print(json.dumps(summary, indent=1))
-    meta = {"date": time.strftime("%Y-%m-%d"), "machine": platform.node(),
-            "processor": platform.processor() or platform.machine(),
-            "device": str(jax.devices()[0]), "backend": args.backend, "budget": args.budget,
-            "batch": args.batch, "search_seed": args.seed, "case_seed": SEED,
-            "landmarks": args.landmarks, "first_impact_confidence": args.first_impact,
-            "command": " ".join(sys.argv), "wall_s": time.perf_counter() - t0}
-    Path(args.out).write_text(json.dumps({"meta": meta, "summary": summary, "cases": rows},
-                                         indent=1, default=float))
+        write()
+    write()
+    print(json.dumps(summarise(rows), indent=1))
 
 
 if __name__ == "__main__":

@@ -49,7 +49,7 @@ CASE_KEYS = ("name", "sweep", "observation", "inverse")
 CASE_OPTIONS = {"budget": 256, "method": "cem", "seed": 0, "top_k": 10, "unknown_facing": False,
                 "batch_size": None, "rounds": None, "elite_fraction": 0.2,
                 "accept_fraction": 0.2, "accept_threshold": None, "posterior": "likelihood",
-                "ess_target": 30.0, "nuisance": True}
+                "ess_target": 10.0, "nuisance": True}
 #: the posterior rules (fallsweep.inverse.posterior)
 POSTERIORS = ("likelihood", "abc")
 #: most falls one search may simulate (the sweep config's limit on n_samples)

@@ -23,7 +23,7 @@ the declared uncertainty itself (Wilkinson 2013: ABC with a kernel equal to the 
 is exact for that error model).  ``tau`` = 1 is the posterior of the declared uncertainties.
 A finite budget may resolve that posterior with only a handful of falls; then ``tau`` is
 raised, the smallest value (bisection on log tau) at which the effective sample size
-(sum omega)^2 / sum omega^2 reaches ``ess_target`` (ESS_TARGET, at most ESS_FRACTION of the usable falls; as adaptive ABC-SMC chooses its
+(sum omega)^2 / sum omega^2 reaches ``ess_target`` (ESS_TARGET = 10, at most ESS_FRACTION = 10 % of the usable falls; as adaptive ABC-SMC chooses its
 tolerance from the ESS, Del Moral, Doucet & Jasra 2012).  tau > 1 is the posterior with every
 declared sd widened by sqrt(tau): wider, never narrower, intervals, and the record says so.
 
@@ -87,10 +87,12 @@ __all__ = ["rank_candidates", "abc_posterior", "likelihood_posterior", "mode_evi
 MIN_ACCEPTED = 10
 #: quantiles of the credible intervals (columns q05, q50, q95)
 QUANTILES = (0.05, 0.5, 0.95)
-#: effective sample size the likelihood posterior is tempered to reach: 30 falls carry 5 %
-#: tails with about 1.5 falls each; never more than ESS_FRACTION of the usable falls (a small
-#: budget is not flattened into its prior)
-ESS_TARGET = 30.0
+#: effective sample size the likelihood posterior is tempered to reach (a 5-95 % interval
+#: drawn from at least 10 falls' worth of weight), never more than ESS_FRACTION of the usable
+#: falls (a small budget is not flattened into its prior).  On the recovery benchmark
+#: (bench/RESULTS.md, 512-fall CPU budget) the mode probabilities' Brier score was best at
+#: 10-20 (0.41 against 0.52 untempered and 0.42 at 30) and the 90 % intervals covered 97 %
+ESS_TARGET = 10.0
 ESS_FRACTION = 0.1
 #: largest temperature of the likelihood posterior (every sd widened at most 10x)
 TAU_MAX = 100.0
