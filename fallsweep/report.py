@@ -57,7 +57,7 @@ import pandas as pd
 from fallsweep.results import source_revision
 
 __all__ = ["write_report", "VALIDATION", "INVERSE_FILES", "SECTIONS", "SWEEP_SECTIONS",
-           "mode_bootstrap", "fit_check", "FIT_LEVEL", "BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED"]
+           "mode_bootstrap", "fit_check", "BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED"]
 
 #: the files of an inverse-search folder (InverseResult.save)
 INVERSE_FILES = ("ranked.parquet", "all.parquet", "posterior.parquet", "intervals.parquet",
@@ -76,8 +76,6 @@ SWEEP_SECTIONS = (("inputs", "1. Inputs"),
                   ("distributions", "3. Distributions"),
                   ("rows", "4. Falls"),
                   ("record", "5. Run record"))
-#: the fit check's level: chi-square quantile of the continuous observed items
-FIT_LEVEL = 0.95
 #: bootstrap of the mode probabilities: resamples and seed (fixed: the page is reproducible)
 BOOTSTRAP_RESAMPLES = 1000
 BOOTSTRAP_SEED = 0
@@ -339,79 +337,34 @@ def _usable(all_: pd.DataFrame) -> np.ndarray:
             & np.isfinite(all_["disc.total"].to_numpy(float)))
 
 
-def _abc_shares(d, lw, labels, levels, accept: Mapping) -> dict:
-    """Mode shares of the ABC rule of fallsweep.inverse.search.abc_posterior over the usable
-    falls (d, lw, labels): the same rule, recomputed (threshold or quantile)."""
-    n = len(d)
-    if n == 0:
-        return {lev: float("nan") for lev in levels}
-    if accept.get("rule") == "threshold":
-        eps = float(accept["eps"])
-    else:
-        n_acc = max(min(n, int(accept.get("min_accepted", 10))),
-                    math.ceil(float(accept.get("accept_fraction", 0.2)) * n))
-        eps = float(np.sort(d)[n_acc - 1])
-    acc = d <= eps
-    if not acc.any():
-        return {lev: float("nan") for lev in levels}
-    w = np.exp(lw[acc] - lw[acc].max())
-    w = w / w.sum()
-    lab = labels[acc]
-    return {lev: float(w[lab == lev].sum()) for lev in levels}
-
-
 def mode_bootstrap(all_: pd.DataFrame, record: Mapping, levels,
                    resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED) -> dict:
     """{mode: (point estimate, 5 % and 95 % bootstrap quantiles)} of the posterior mode
-    probabilities: the usable simulated falls resampled with replacement, the run's ABC rule
-    (threshold or quantile, recorded) and importance weights (``search.log_weight``) applied
-    again to each resample.  It measures the Monte Carlo error of the estimate given the
-    simulated falls (the CEM proposals are held fixed), not the model's error."""
-    ok = _usable(all_)
-    d = all_["disc.total"].to_numpy(float)[ok]
-    lw = all_["search.log_weight"].to_numpy(float)[ok]
-    labels = all_["param.mode"].astype(str).to_numpy()[ok]
-    accept = record.get("inverse", {}).get("accept", {})
-    levels = [str(v) for v in levels]
-    point = _abc_shares(d, lw, labels, levels, accept)
-    rng = np.random.default_rng(seed)
-    boot = {lev: [] for lev in levels}
-    for _ in range(resamples if len(d) else 0):
-        i = rng.integers(0, len(d), len(d))
-        s = _abc_shares(d[i], lw[i], labels[i], levels, accept)
-        for lev in levels:
-            boot[lev].append(s[lev])
-    out = {}
-    for lev in levels:
-        b = np.asarray(boot[lev], float)
-        b = b[np.isfinite(b)]
-        lo, hi = (np.clip(np.quantile(b, [0.05, 0.95]), 0.0, 1.0) if b.size
-                  else (np.nan, np.nan))         # clipped: sums of weights round past 1
-        out[lev] = (point[lev], float(lo), float(hi))
-    return out
+    probabilities under the run's recorded rule (fallsweep.inverse.posterior.mode_bootstrap:
+    the usable falls resampled with replacement, the rule and importance weights applied again
+    to each resample)."""
+    from fallsweep.inverse.posterior import mode_bootstrap as boot
+
+    return boot(all_, record.get("inverse", {}).get("accept", {}), levels, resamples, seed)
 
 
-def fit_check(ranked: pd.DataFrame, all_: pd.DataFrame, n_continuous: int,
-              n_categorical: int, level: float = FIT_LEVEL) -> dict:
-    """Does any simulated fall explain the evidence within its declared uncertainties?
+def fit_check(ranked: pd.DataFrame, all_: pd.DataFrame, observation) -> dict:
+    """Does any simulated fall explain the evidence within its declared uncertainties?  The
+    search's own check (fallsweep.inverse.posterior.fit_check: the best fall's D against the
+    1 - FIT_ALPHA quantile of D for the scene's own fall under the declared measurement model,
+    chi-square of the continuous items plus each categorical report's penalty with probability
+    1 - confidence), with the counts the page shows."""
+    from fallsweep.inverse.posterior import fit_check as check
 
-    Under the model, with Gaussian measurement errors of the declared sd, the continuous part of
-    the discrepancy of the true fall is chi-square with ``n_continuous`` degrees of freedom, and
-    each reproduced categorical item adds 0.  The check passes when the best fall's total
-    discrepancy is at most the ``level`` quantile of that chi-square (with no continuous item:
-    when the best fall reproduces every categorical item, D = 0)."""
-    from scipy import stats
-
-    k = int(n_continuous)
-    threshold = float(stats.chi2.ppf(level, k)) if k > 0 else 0.0
+    fc = check(all_, observation)
     ok = _usable(all_)
     d_all = all_["disc.total"].to_numpy(float)[ok]
-    best = float(ranked["disc.total"].iloc[0]) if len(ranked) else float("nan")
-    passed = bool(len(ranked)) and best <= threshold + (1e-12 if k == 0 else 0.0)
-    return {"n_continuous": k, "n_categorical": int(n_categorical), "level": level,
-            "threshold": threshold, "best": best, "passed": passed,
-            "n_within": int(np.sum(d_all <= threshold)), "n_usable": int(ok.sum()),
-            "p_value": float(stats.chi2.sf(best, k)) if k > 0 and math.isfinite(best) else None}
+    passed = bool(len(ranked)) and fc["explained"]
+    return {"n_continuous": int(observation.n_continuous),
+            "n_categorical": _n_categorical(observation), "level": 1.0 - fc["alpha"],
+            "threshold": fc["threshold"], "best": fc["best_disc"], "passed": passed,
+            "n_within": int(np.sum(d_all <= fc["threshold"])), "n_usable": int(ok.sum()),
+            "p_value": fc["p_value"] if math.isfinite(fc["best_disc"]) else None}
 
 
 # --------------------------------------------------------------------------------------------
@@ -839,6 +792,18 @@ def _method_section(R, obs) -> str:
            "push and no vertical launch; push: no own velocity; jump: no push), and a "
            "parameter switched off in a fall carries no information about it.  Falls that "
            "went numerically unstable or penetrated the ground are never ranked."),
+        _p("3. Posterior.  Every simulated fall is weighted by its likelihood under the "
+           "declared uncertainties, exp(-D / 2 tau), times prior / proposal density (the "
+           "deterministic mixture over all rounds and mode strata, as in AMIS, Cornuet et al. "
+           "2012), so the refinement of step 2 does not bias the posterior toward where it "
+           f"searched (fallsweep/inverse/posterior.py).  tau = {_fmt(acc.get('tau'))}: 1 is the "
+           "posterior of the declared uncertainties; a larger tau, chosen only to give the "
+           f"weights an effective sample size of {_fmt(acc.get('ess_target'))}, widens every "
+           f"declared sd by sqrt(tau) = {_fmt(acc.get('sd_scale'))}.  The mode probability is "
+           "the weight of the mode; its evidence and Bayes factor are in Section 4; the "
+           "credible intervals are weighted quantiles.  It expresses the ambiguity the "
+           "evidence leaves, not the model's error (Section 2).")
+        if acc.get("rule") == "likelihood" else
         _p("3. Posterior.  Approximate Bayesian computation by rejection (Pritchard et al. "
            "1999; threshold as a quantile of the simulated distances, Beaumont et al. 2002): "
            f"accepted are {rule}.  Each accepted fall is weighted by prior / proposal density "
@@ -854,9 +819,11 @@ def _method_section(R, obs) -> str:
              ("falls per round", ", ".join(str(r) for r in rounds)),
              ("batch size", inv.get("batch_size")), ("elite fraction", inv.get("elite_fraction")),
              ("search seed", inv.get("seed")), ("facing unknown", inv.get("unknown_facing")),
-             ("acceptance rule", acc.get("rule")), ("eps", acc.get("eps")),
+             ("posterior rule", acc.get("rule")),
+             *((("tau", acc.get("tau")), ("sd scale sqrt(tau)", acc.get("sd_scale")))
+               if acc.get("rule") == "likelihood" else (("eps", acc.get("eps")),)),
              ("accepted falls", acc.get("n_accepted")),
-             ("effective sample size of the accepted falls", acc.get("ess")),
+             ("effective sample size of the weighted falls", acc.get("ess")),
              ("flagged (never ranked)", ", ".join(f"{k} {v}" for k, v in
                                                   (inv.get("flagged") or {}).items())),
              ("status of all falls", ", ".join(f"{k} {v}" for k, v in
@@ -938,13 +905,12 @@ def _modes_section(R, obs) -> tuple[str, dict]:
                              [(k, _num(v, 3, f"{v:.3f}")) for k, v in probs.items()],
                              id_=f"categorical-{name}")]
 
-    fc = fit_check(R.ranked, R.all, obs.n_continuous, _n_categorical(obs))
+    fc = fit_check(R.ranked, R.all, obs)
     parts.append("<h3>Fit check</h3>")
-    if fc["n_continuous"] > 0:
-        crit = (f"chi-square {fc['level']:.0%} quantile with {fc['n_continuous']} degrees of "
-                f"freedom (one per continuous observed item) = {_fmt(fc['threshold'])}")
-    else:
-        crit = "D = 0 (no continuous item: every categorical item reproduced)"
+    crit = (f"{fc['level']:.1%} quantile of D for the scene's own fall under the declared "
+            f"uncertainties (chi-square with {fc['n_continuous']} degrees of freedom plus "
+            f"each of the {fc['n_categorical']} categorical reports' penalty with probability "
+            f"1 - confidence) = {_fmt(fc['threshold'])}")
     if not len(R.ranked):
         verdict = _box("fail", _Raw("<strong>No simulated fall explains the evidence.</strong> "),
                        "Every simulated fall was flagged (unstable or penetrating).",
@@ -966,16 +932,18 @@ def _modes_section(R, obs) -> tuple[str, dict]:
                          "uncertainties of the observation.", id_="fit-verdict")
     parts += [verdict,
               _p("Reading: if the model were exact and the measurement errors Gaussian with the "
-                 "declared standard deviations, the continuous part of D of the true fall would "
-                 "follow a chi-square distribution with as many degrees of freedom as continuous "
-                 "items, and each reproduced categorical item adds 0.  The check is necessary, "
-                 "not sufficient: the best of many simulated falls passes more easily than the "
-                 "true one would (it is a minimum), and it does not test the model's own error."),
+                 "declared standard deviations, D of the true fall would follow a chi-square "
+                 "distribution with as many degrees of freedom as continuous items, plus the "
+                 "penalty of each categorical report that is wrong (with probability 1 - its "
+                 "confidence).  The check is necessary, not sufficient: the best of many "
+                 "simulated falls passes more easily than the true one would (it is a minimum), "
+                 "and it does not test the model's own error; with few falls and many observed "
+                 "items it may fail only because no simulated fall came near the real one."),
               _kv([("best discrepancy D", _num(fc["best"], 4)),
                    ("continuous observed items", fc["n_continuous"]),
                    ("categorical observed items", fc["n_categorical"]),
-                   (f"threshold ({fc['level']:.0%})", _num(fc["threshold"], 4)),
-                   ("p-value of the best D (chi-square)", fc["p_value"]),
+                   (f"threshold ({fc['level']:.1%})", _num(fc["threshold"], 4)),
+                   ("p-value of the best D (measurement model)", fc["p_value"]),
                    ("simulated falls within the threshold", fc["n_within"]),
                    ("usable simulated falls", fc["n_usable"]),
                    ("passed", fc["passed"])], id_="fit-table")]

@@ -454,7 +454,9 @@ def test_search_recovers_a_known_condition(truths, i, mode, search_seed):
     # (a) the true mode is the most probable one and the best match's
     probs = out.mode_probabilities
     assert max(probs, key=probs.get) == mode, probs
+    assert probs[mode] >= 0.9, probs                   # issue 17: a small budget tells them apart
     assert out.ranked["param.mode"].iloc[0] == mode
+    assert out.explained and out.record["inverse"]["stratified"]
     iv = out.intervals.set_index(["parameter", "given_mode"])
     active = ("vx_mps", "pitch_deg") if mode == "walk_off" else ("push_force_N", "pitch_deg")
     for name in active:

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from fallsweep.inverse.observation import Observation
 
 from fallsweep import report as R
 from fallsweep import results as results_io
@@ -252,9 +253,14 @@ def test_fit_check_and_model_status(page, case_dir):
     ranked = pd.read_parquet(case_dir / "ranked.parquet")
     fit = {r[0]["text"]: r[1] for r in tree.tables["fit-table"]}
     assert float(fit["best discrepancy D"]["value"]) == ranked["disc.total"].iloc[0]
-    assert float(fit["threshold (95%)"]["value"]) == pytest.approx(stats.chi2.ppf(0.95, 6))
+    # the search's rule: the 99.9 % quantile of D for the scene's own fall, chi-square(6) plus
+    # the label and head-impact penalties (confidence 0.9 each) in 10 % of scenes each
+    thr = float(fit["threshold (99.9%)"]["value"])
+    assert stats.chi2.ppf(0.999, 6) < thr < stats.chi2.ppf(0.999, 6) + 7.2 + 4.4
+    rec = json.loads((case_dir / "inverse.json").read_text())
+    assert thr == pytest.approx(rec["fit"]["threshold"])
     assert int(fit["continuous observed items"]["text"]) == 6               # 2 landmarks x 3
-    passed = ranked["disc.total"].iloc[0] <= stats.chi2.ppf(0.95, 6)
+    passed = ranked["disc.total"].iloc[0] <= thr
     assert fit["passed"]["text"] == ("yes" if passed else "no")
     # the validation numbers, from the one place they are kept
     V = R.VALIDATION
@@ -276,12 +282,17 @@ def test_a_failing_fit_says_so(case_dir, tmp_path):
     parse(text)
     assert "No simulated fall explains the evidence" in text
     assert 'class="box fail" id="fit-verdict"' in text
+    obs = Observation.from_dict(json.loads((bad / "inverse.json").read_text())
+                                ["record"]["inverse"]["observation"])
     fc = R.fit_check(pd.read_parquet(bad / "ranked.parquet"), pd.read_parquet(bad / "all.parquet"),
-                     6, 2)
-    assert not fc["passed"] and fc["n_within"] == 0 and fc["p_value"] < 0.05
-    ok = R.fit_check(pd.DataFrame({"disc.total": [0.0], "status": ["ok"]}),
-                     pd.DataFrame({"disc.total": [0.0, 1.0], "status": ["ok", "ok"]}), 0, 2)
-    assert ok["passed"] and ok["threshold"] == 0.0
+                     obs)
+    assert not fc["passed"] and fc["n_within"] == 0 and fc["p_value"] < 1e-3
+    # categorical reports only: a report right with confidence 0.9 is wrong in 10 % of scenes,
+    # so one mismatch (penalty 2 log(0.9 * 4 / 0.1) = 7.17) is still explained
+    cats = Observation(label={"value": "prone", "confidence": 0.9})
+    ok = R.fit_check(pd.DataFrame({"disc.total": [7.0], "status": ["ok"]}),
+                     pd.DataFrame({"disc.total": [7.0, 9.0], "status": ["ok", "ok"]}), cats)
+    assert ok["passed"] and ok["threshold"] == pytest.approx(7.167, abs=1e-3)
 
 
 @pytest.mark.parametrize("make", ["missing", "file", "empty", "partial", "other"])

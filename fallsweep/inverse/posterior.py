@@ -79,7 +79,7 @@ from fallsweep.physics.status import FLAGGED_STATUS
 from fallsweep.space import active_mask
 
 __all__ = ["rank_candidates", "abc_posterior", "likelihood_posterior", "mode_evidence",
-           "fit_check", "null_quantile", "null_draws", "credible_intervals", "weighted_quantiles",
+           "fit_check", "null_quantile", "null_draws", "rule_shares", "mode_bootstrap", "credible_intervals", "weighted_quantiles",
            "usable_rows", "effective_size", "FLAGGED_STATUS", "MIN_ACCEPTED", "QUANTILES",
            "ESS_TARGET", "ESS_FRACTION", "FIT_ALPHA", "TAU_MAX", "POSTERIOR_RULES"]
 
@@ -261,6 +261,66 @@ def _strength(two_ln_b: float) -> str:
             if two_ln_b < 6 else "strong" if two_ln_b < 10 else "very strong")
 
 
+def rule_shares(d, lw, labels, levels, accept: Mapping) -> dict:
+    """{level: posterior share} of the usable falls (discrepancies ``d``, log importance
+    weights ``lw``, mode ``labels``) under the recorded rule ``accept`` (the record's
+    ``inverse.accept``): ``likelihood`` with its ``tau`` (weights lw - (d - min d) / 2 tau), or
+    the ABC rule (threshold ``eps``, or the ``accept_fraction`` quantile with
+    ``min_accepted``), recomputed on exactly these falls."""
+    d, lw, labels = np.asarray(d, float), np.asarray(lw, float), np.asarray(labels)
+    if len(d) == 0:
+        return {lev: float("nan") for lev in levels}
+    if accept.get("rule") == "likelihood":
+        tau = float(accept.get("tau") or 1.0)
+        lo = lw - (d - d.min()) / (2.0 * tau)
+        w = np.exp(lo - lo.max())
+    else:
+        if accept.get("rule") == "threshold":
+            eps = float(accept["eps"])
+        else:
+            n_acc = max(min(len(d), int(accept.get("min_accepted", MIN_ACCEPTED))),
+                        math.ceil(float(accept.get("accept_fraction", 0.2)) * len(d)))
+            eps = float(np.sort(d)[n_acc - 1])
+        acc = d <= eps
+        if not acc.any():
+            return {lev: float("nan") for lev in levels}
+        w = np.where(acc, np.exp(lw - lw[acc].max()), 0.0)
+    w = w / w.sum()
+    return {lev: float(w[labels == lev].sum()) for lev in levels}
+
+
+def mode_bootstrap(table: pd.DataFrame, accept: Mapping, levels,
+                   resamples: int = BOOTSTRAP_DRAWS, seed: int = BOOTSTRAP_SEED) -> dict:
+    """{mode: (point estimate, 5 % and 95 % bootstrap quantiles)} of the mode probabilities:
+    the usable falls of ``table`` (``disc.total``, ``search.log_weight``, ``param.mode``)
+    resampled with replacement (Efron & Tibshirani 1993) and the recorded rule ``accept``
+    (:func:`rule_shares`; the likelihood's tau held) applied to each resample.  The Monte
+    Carlo error of the estimate given the simulated falls (the proposals held fixed), not the
+    model's error."""
+    ok = usable_rows(table)
+    d = table["disc.total"].to_numpy(float)[ok]
+    lw = (table["search.log_weight"].to_numpy(float)[ok] if "search.log_weight" in table
+          else np.zeros(int(ok.sum())))
+    labels = table["param.mode"].astype(str).to_numpy()[ok]
+    levels = [str(v) for v in levels]
+    point = rule_shares(d, lw, labels, levels, accept)
+    rng = np.random.default_rng(seed)
+    boot = {lev: [] for lev in levels}
+    for _ in range(resamples if len(d) else 0):
+        i = rng.integers(0, len(d), len(d))
+        sh = rule_shares(d[i], lw[i], labels[i], levels, accept)
+        for lev in levels:
+            boot[lev].append(sh[lev])
+    out = {}
+    for lev in levels:
+        b = np.asarray(boot[lev], float)
+        b = b[np.isfinite(b)]
+        lo, hi = (np.clip(np.quantile(b, [0.05, 0.95]), 0.0, 1.0) if b.size
+                  else (np.nan, np.nan))         # clipped: sums of weights round past 1
+        out[lev] = (point[lev], float(lo), float(hi))
+    return out
+
+
 def mode_evidence(table: pd.DataFrame, log_omega, log_weights, prior: dict, tau: float,
                   n_total: int | None = None) -> pd.DataFrame:
     """One row per mode of ``prior`` {mode: prior probability}: ``prior``, ``posterior``
@@ -278,19 +338,8 @@ def mode_evidence(table: pd.DataFrame, log_omega, log_weights, prior: dict, tau:
     n_total = len(table) if n_total is None else int(n_total)
     tot = logsumexp(lo) if np.isfinite(lo).any() else -np.inf
     lwn = np.asarray(log_weights, float)
-    # Monte Carlo uncertainty of the mode probabilities: bootstrap over the simulated falls
-    # (Efron & Tibshirani 1993), the weights' temperature held
-    rng = np.random.default_rng(BOOTSTRAP_SEED)
-    fin = np.isfinite(lo)
-    om = np.where(fin, np.exp(lo - (lo[fin].max() if fin.any() else 0.0)), 0.0)
-    onehot = {str(m): (modes == str(m)).astype(float) for m in prior}
-    boot = {m: [] for m in onehot}
-    n = len(lo)
-    for _ in range(BOOTSTRAP_DRAWS if fin.any() else 0):
-        c = rng.multinomial(n, np.full(n, 1.0 / n)) * om
-        tot_b = c.sum()
-        for m, oh in onehot.items():
-            boot[m].append(float((c * oh).sum() / tot_b) if tot_b > 0 else np.nan)
+    boot = mode_bootstrap(table, {"rule": "likelihood", "tau": tau}, list(prior),
+                          resamples=BOOTSTRAP_DRAWS, seed=BOOTSTRAP_SEED)
     rows = []
     for m, pm in prior.items():
         sel = modes == str(m)
@@ -302,9 +351,8 @@ def mode_evidence(table: pd.DataFrame, log_omega, log_weights, prior: dict, tau:
             two_ln_b = 2 * (math.log(post / (1 - post)) - math.log(pm / (1 - pm)))
         else:
             two_ln_b = math.inf if post >= 1 else -math.inf
-        bq = (np.nanquantile(boot[str(m)], [0.05, 0.95]) if boot[str(m)] else [np.nan, np.nan])
         rows.append({"mode": str(m), "prior": float(pm), "posterior": post,
-                     "posterior_q05": float(bq[0]), "posterior_q95": float(bq[1]),
+                     "posterior_q05": boot[str(m)][1], "posterior_q95": boot[str(m)][2],
                      "log_evidence": float(lz), "two_ln_bf": float(two_ln_b),
                      "strength": _strength(two_ln_b), "ess": effective_size(lo[sel]),
                      "n": int(sel.sum()), "n_usable": int((sel & ok).sum()),
