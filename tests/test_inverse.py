@@ -562,3 +562,15 @@ def test_package_exports_the_inverse_search():
     import fallsweep
     assert fallsweep.inverse_search is S.inverse_search
     assert fallsweep.load_case is S.load_case and "inverse_search" in fallsweep.__all__
+
+
+def test_default_batch_is_sized_to_the_device_and_leaves_the_rounds(monkeypatch):
+    """chunk_size "auto": CPU_BATCH on a CPU; on a GPU up to GPU_CHUNK_MAX but at most one
+    round's share of the budget, so the CEM keeps its rounds."""
+    cfg = load_config({**SCENE, "chunk_size": "auto"})
+    assert S._default_batch(cfg, 8192, 4) == S.CPU_BATCH
+    monkeypatch.setattr(S.jax, "default_backend", lambda: "gpu")
+    assert S._default_batch(cfg, 8192, 4) == 2048
+    assert S._default_batch(cfg, 10 ** 7, 4) == S.GPU_CHUNK_MAX
+    assert S._default_batch(cfg, 100, 1) == 100
+    assert S._default_batch(load_config(SCENE), 8192, 4) == BATCH          # the config's own

@@ -361,13 +361,14 @@ def _jsonable(o):
 # The search
 # --------------------------------------------------------------------------------------------
 
-def _default_batch(cfg: SweepConfig, falls: int) -> int:
-    """The config's chunk_size; for "auto": CPU_BATCH on a CPU, else up to GPU_CHUNK_MAX; never
-    more than ``falls``."""
+def _default_batch(cfg: SweepConfig, falls: int, rounds: int = 1) -> int:
+    """The config's chunk_size; for "auto": CPU_BATCH on a CPU, else up to GPU_CHUNK_MAX, and
+    never more than one round's share of ``falls`` (``rounds`` CEM rounds: a GPU batch as large
+    as the budget would leave the refinement a single round)."""
     if isinstance(cfg.chunk_size, int):
         return cfg.chunk_size
     cap = CPU_BATCH if jax.default_backend() == "cpu" else GPU_CHUNK_MAX
-    return max(1, min(cap, falls))
+    return max(1, min(cap, -(-falls // max(1, rounds))))
 
 
 def _simulate(sc, rows: pd.DataFrame, n_steps: int, batch: int) -> tuple[pd.DataFrame, int]:
@@ -437,7 +438,7 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
 
     if method == "cem":
         n_rounds = MAX_ROUNDS if rounds is None else check_int("rounds", rounds)
-        batch = check_int("batch_size", batch_size or _default_batch(cfg, budget))
+        batch = check_int("batch_size", batch_size or _default_batch(cfg, budget, n_rounds))
         sizes = round_sizes(budget, batch, n_rounds)
     else:
         batch = check_int("batch_size", batch_size or _default_batch(cfg, budget))
