@@ -876,6 +876,19 @@ def _modes_section(R, obs) -> tuple[str, dict]:
                "falls (the CEM proposals held fixed).  It does not contain the model's error "
                "(Section 2) nor the influence of the prior: with another prior the "
                "probabilities change.")]
+        ev = R.record["inverse"].get("evidence") or []
+        if ev:
+            parts += [
+                _table(("mode", "2 ln B against the other modes", "strength (Kass & Raftery "
+                        "1995)", "ln evidence (common constant dropped)", "best D of the mode"),
+                       [(e["mode"], _num(e["two_ln_bf"]), e["strength"],
+                         _num(e["log_evidence"]), _num(e["best_disc"])) for e in ev],
+                       id_="evidence-table"),
+                _p("Bayes factor B of a mode against the other modes together: its posterior "
+                   "odds divided by its prior odds; 2 ln B below 2 is not worth more than a "
+                   "bare mention, 2-6 positive, 6-10 strong, above 10 very strong evidence.  "
+                   "The evidence is the importance-sampling estimate of the mode's marginal "
+                   "likelihood at the run's tau (fallsweep/inverse/posterior.py).")]
         zero = [lev for lev in levels if R.mode_probabilities.get(lev, 1.0) == 0.0]
         if zero and ess > 0:
             parts.append(_p(f"No accepted fall is of mode {', '.join(zero)}: by the rule of "

@@ -187,7 +187,13 @@ def test_mode_probabilities_match_the_tables(page, case_dir):
     hi = column(tree, "mode-table", "bootstrap 95 %")
     for m, a, b in zip(modes, lo, hi):
         assert 0.0 <= float(a["value"]) <= float(b["value"]) <= 1.0
-    # the report's own ABC rule reproduces the search's mode probabilities exactly
+    # the evidence table: each mode's 2 ln B as the search recorded it
+    ev = {e["mode"]: e for e in json.loads((case_dir / "inverse.json").read_text())["evidence"]}
+    bf = column(tree, "evidence-table", "2 ln B against the other modes")
+    for m, c in zip([c["text"] for c in column(tree, "evidence-table", "mode")], bf):
+        if ev[m]["two_ln_bf"] is not None:
+            assert float(c["value"]) == pytest.approx(ev[m]["two_ln_bf"])
+    # the report's rule reproduces the search's mode probabilities exactly
     all_, rec = results_io.read_table(case_dir / "all.parquet")
     boot = R.mode_bootstrap(all_, rec, list(probs), resamples=20)
     for m, p in probs.items():
