@@ -222,7 +222,7 @@ def main():
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--backend", default="native", choices=("native", "mjx"))
     ap.add_argument("--seed", type=int, default=0, help="search seed")
-    ap.add_argument("--only", default="", help="comma-separated case names")
+    ap.add_argument("--only", default="", help="comma-separated case names, run in this order")
     ap.add_argument("--out", default="bench/inverse_recovery.json")
     ap.add_argument("--tables-dir", default="", help="write every case's scored falls here")
     ap.add_argument("--first-impact", type=float, default=0.0,
@@ -245,9 +245,11 @@ def main():
         Path(args.out).write_text(json.dumps({"meta": meta, "summary": summarise(rows),
                                               "cases": rows}, indent=1, default=float))
 
-    for c in cases():
-        if args.only and c[0] not in args.only.split(","):
-            continue
+    todo = cases()
+    if args.only:                     # in the order given
+        by = {c[0]: c for c in todo}
+        todo = [by[n] for n in args.only.split(",")]
+    for c in todo:
         r = evaluate_case(*c, args)
         rows.append(r)
         print(f"{r['case']:20s} true {r['mode']:8s} top {r['top_mode']:8s} "
