@@ -185,10 +185,10 @@ def _cmd_report(args) -> int:
 
 
 def _one_line_warning(show):
-    """showwarning that prints fallsweep's own warnings (ResultsWarning) as one line,
-    ``fallsweep: warning: ...``; others as ``show`` does."""
+    """showwarning that prints fallsweep's own warnings (ResultsWarning, ModeWarning,
+    FitWarning) as one line, ``fallsweep: warning: ...``; others as ``show`` does."""
     def one_line(message, category, filename, lineno, file=None, line=None):
-        if category.__name__ == "ResultsWarning":
+        if category.__name__ in ("ResultsWarning", "ModeWarning", "FitWarning"):
             print(f"fallsweep: warning: {message}", file=sys.stderr)
         else:
             show(message, category, filename, lineno, file, line)

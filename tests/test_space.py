@@ -389,3 +389,18 @@ def test_overlapping_modes_are_found_and_warned():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_modes(validate_space({**base, "vz_mps": {"range": [0.5, 2.0]}}))   # silent
+
+
+def test_the_cli_prints_a_mode_warning_as_one_line(tmp_path, capsys):
+    """`fallsweep run` of a space whose jump may have vz = 0 says so in one line."""
+    from fallsweep.cli import main
+    cfg = tmp_path / "overlap.toml"
+    cfg.write_text('name = "overlap"\nbackend = "native"\nn_samples = 2\nchunk_size = 2\n'
+                   '[simulation]\nduration_s = 0.05\n'
+                   '[space]\nmode = { values = ["walk_off", "jump"] }\n'
+                   'vx_mps = { range = [0.2, 1.0] }\n')
+    assert main(["run", str(cfg), "--output-dir", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    line = [ln for ln in err.splitlines() if "overlap" in ln and "walk_off" in ln]
+    assert line and line[0].startswith("fallsweep: warning: space.mode: modes 'walk_off' and "
+                                       "'jump' overlap"), err
