@@ -23,8 +23,9 @@ the declared uncertainty itself (Wilkinson 2013: ABC with a kernel equal to the 
 is exact for that error model).  ``tau`` = 1 is the posterior of the declared uncertainties.
 A finite budget may resolve that posterior with only a handful of falls; then ``tau`` is
 raised, the smallest value (bisection on log tau) at which the effective sample size
-(sum omega)^2 / sum omega^2 reaches ``ess_target`` (ESS_TARGET = 10, at most ESS_FRACTION = 10 % of the usable falls; as adaptive ABC-SMC chooses its
-tolerance from the ESS, Del Moral, Doucet & Jasra 2012).  tau > 1 is the posterior with every
+(sum omega)^2 / sum omega^2 reaches ``ess_target`` (ESS_TARGET = 10, at most ESS_FRACTION =
+10 % of the usable falls; as adaptive ABC-SMC chooses its tolerance from the ESS, Del Moral,
+Doucet & Jasra 2012).  tau > 1 is the posterior with every
 declared sd widened by sqrt(tau): wider, never narrower, intervals, and the record says so.
 
 Evidence per mode (:func:`mode_evidence`): with N the falls simulated, the marginal
@@ -32,8 +33,8 @@ likelihood of mode m at temperature tau is estimated by::
 
     Z_m = (1 / (N P(m))) sum_{i in m} w_i exp(-D_i / (2 tau))
 
-(importance-sampling estimate of E_prior[L | m]; constants of the likelihood common to all
-modes dropped, so ratios are exact), the posterior probability of the mode is its share of
+(importance-sampling estimate of E_prior[L | m]; the likelihood's constants are common to
+all modes and dropped, which leaves the ratios between modes unchanged), the posterior probability of the mode is its share of
 sum omega, and the Bayes factor of m against the other modes together is
 B_m = [P(m | obs) / (1 - P(m | obs))] / [P(m) / (1 - P(m))], read on the scale of Kass &
 Raftery (1995, 2 ln B: < 2 not worth more than a bare mention, 2-6 positive, 6-10 strong,
