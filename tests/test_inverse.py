@@ -574,3 +574,16 @@ def test_default_batch_is_sized_to_the_device_and_leaves_the_rounds(monkeypatch)
     assert S._default_batch(cfg, 10 ** 7, 4) == S.GPU_CHUNK_MAX
     assert S._default_batch(cfg, 100, 1) == 100
     assert S._default_batch(load_config(SCENE), 8192, 4) == BATCH          # the config's own
+
+
+def test_nuisance_priors_stay_inside_the_parameters_bounds():
+    """A subject at the registry's edge (2.19 m, 21 kg) still gets its nuisance priors, cut at
+    the bounds; the prior's own spec of a nuisance parameter is kept; False adds nothing."""
+    cfg = load_config({**SCENE, "subject": {"stature_m": 2.19, "mass_kg": 21.0}})
+    specs = S.nuisance_specs(cfg)
+    assert specs["stature_m"]["range"] == [2.13, 2.2] and specs["mass_kg"]["range"] == [20.0, 30.0]
+    S.search_config(cfg)                                  # validates
+    own = load_config({**SCENE, "space": {**PRIOR, "friction": 0.8}})
+    assert "friction" not in S.nuisance_specs(own) and S.nuisance_specs(own, False) == {}
+    assert set(S.nuisance_specs(own, {"friction": {"range": [0.2, 0.4]},
+                                      "mass_kg": {"range": [60.0, 90.0]}})) == {"mass_kg"}

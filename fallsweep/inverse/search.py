@@ -114,10 +114,15 @@ def nuisance_specs(cfg: SweepConfig, nuisance=True) -> dict:
     if nuisance is True:
         s, m = cfg.subject.stature_m, cfg.subject.mass_kg
         sd_s, sd_m = NUISANCE_STATURE_SD_M, NUISANCE_MASS_SD_KG
+
+        def span(name, mean, sd):            # +-3 sd, kept inside the parameter's bounds
+            p = parameter(name)
+            return [round(max(p.lo, mean - 3 * sd), 6), round(min(p.hi, mean + 3 * sd), 6)]
+
         out = {"stature_m": {"dist": "truncnormal", "mean": s, "sd": sd_s,
-                             "range": [round(s - 3 * sd_s, 6), round(s + 3 * sd_s, 6)]},
+                             "range": span("stature_m", s, sd_s)},
                "mass_kg": {"dist": "truncnormal", "mean": m, "sd": sd_m,
-                           "range": [round(m - 3 * sd_m, 6), round(m + 3 * sd_m, 6)]},
+                           "range": span("mass_kg", m, sd_m)},
                "friction": {"range": list(NUISANCE_FRICTION)},
                "ground_stiffness_scale": {"range": list(NUISANCE_STIFFNESS_SCALE)}}
     else:
