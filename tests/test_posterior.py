@@ -79,3 +79,33 @@ def test_credible_intervals_use_only_the_rows_where_a_parameter_acts():
     v = iv.loc[("vx_mps", "any")]
     assert v["n"] == 6 and v["mean"] == pytest.approx(0.75)
     assert iv.loc[("vx_mps", "push"), "n"] == 0
+
+
+def test_likelihood_rule_tempers_only_to_reach_the_effective_sample_size():
+    from fallsweep.inverse.posterior import effective_size, likelihood_posterior
+    n = 200
+    t = pd.DataFrame({"sample_id": np.arange(n), "status": "ok",
+                      "disc.total": np.linspace(0.0, 400.0, n)})
+    t.loc[0, "status"] = "unstable"                              # flagged: never weighted
+    post, info = likelihood_posterior(t, ess_target=10)
+    assert 0 not in set(post["sample_id"]) and np.isinf(info["log_omega"][0])
+    # D spaced 2.01 apart: at tau = 1 the weights fall by e each step (ESS about 2), so tau
+    # rises until the ESS is 10 (10 % of 199 usable falls caps it at 19.9)
+    assert info["tau"] > 1 and info["ess"] == pytest.approx(10, rel=0.01)
+    w = post.set_index("sample_id")["search.weight"]
+    d = t.set_index("sample_id")["disc.total"]
+    assert w[2] / w[1] == pytest.approx(math.exp(-(d[2] - d[1]) / (2 * info["tau"])))
+    assert effective_size(np.log(post["search.weight"])) == pytest.approx(info["ess"], rel=1e-6)
+    # a flat enough likelihood keeps tau = 1
+    flat = t.assign(**{"disc.total": np.linspace(0.0, 2.0, n)})
+    _, info = likelihood_posterior(flat, ess_target=10)
+    assert info["tau"] == 1.0 and info["ess"] >= 10
+
+
+def test_null_quantile_is_the_measurement_models():
+    from fallsweep.inverse.observation import Observation
+    from fallsweep.inverse.posterior import null_quantile
+    two = Observation(positions={"head": {"x_m": 1.0, "y_m": 0.0, "sd_m": 0.1}})
+    # chi-square with 2 degrees of freedom: P(D > d) = exp(-d / 2)
+    assert null_quantile(two, 0.999) == pytest.approx(-2 * math.log(1e-3), rel=0.03)
+    assert null_quantile(two, 0.5) == pytest.approx(-2 * math.log(0.5), rel=0.02)
