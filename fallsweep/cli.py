@@ -120,7 +120,6 @@ def _cmd_inverse(args) -> int:
     # config the search runs: the case's prior with its nuisance parameters)
     check_destination(out, search_config(case.config, opts.get("nuisance", True)).hash(),
                       case.observation, overwrite=args.overwrite)
-    import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FitWarning)       # printed below, with the table
         res = inverse_search(case.observation, case.config, progress=not args.quiet,

@@ -447,8 +447,12 @@ def truths():
 def test_search_recovers_a_known_condition(truths, i, mode, search_seed):
     rows, res = truths
     truth = rows.iloc[i]
-    obs = Observation.from_result(res.iloc[i], landmarks=("head", "pelvis"), sd_m=0.15,
-                                  label_confidence=0.9, head_impact_threshold_N=10000.0)
+    # the scene survey: head, pelvis and both feet (with the feet the true mode's probability
+    # is 0.97-0.99 over search seeds, with head and pelvis alone 0.92-0.97: the margin keeps
+    # the >= 0.9 check off the last bits of another CPU's float64 falls)
+    obs = Observation.from_result(res.iloc[i], landmarks=("head", "pelvis", "l_foot", "r_foot"),
+                                  sd_m=0.15, label_confidence=0.9,
+                                  head_impact_threshold_N=10000.0)
     out = S.inverse_search(obs, SCENE, budget=BUDGET, method="cem", seed=search_seed,
                            batch_size=BATCH)
     # (a) the true mode is the most probable one and the best match's

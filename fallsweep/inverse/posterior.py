@@ -76,6 +76,9 @@ import numpy as np
 import pandas as pd
 from scipy.special import logsumexp
 
+from fallsweep.body.segments import SEGMENTS
+from fallsweep.inverse.discrepancy import categorical_penalty
+from fallsweep.inverse.observation import OBSERVABLE_LABELS
 from fallsweep.physics.status import FLAGGED_STATUS
 from fallsweep.space import active_mask
 
@@ -322,7 +325,7 @@ def mode_bootstrap(table: pd.DataFrame, accept: Mapping, levels,
     return out
 
 
-def mode_evidence(table: pd.DataFrame, log_omega, log_weights, prior: dict, tau: float,
+def mode_evidence(table: pd.DataFrame, log_omega, prior: dict, tau: float,
                   n_total: int | None = None) -> pd.DataFrame:
     """One row per mode of ``prior`` {mode: prior probability}: ``prior``, ``posterior``
     (share of the weights omega) with its bootstrap 5-95 % range ``posterior_q05`` /
@@ -338,7 +341,6 @@ def mode_evidence(table: pd.DataFrame, log_omega, log_weights, prior: dict, tau:
     d_min = float(d[ok].min()) if ok.any() else 0.0
     n_total = len(table) if n_total is None else int(n_total)
     tot = logsumexp(lo) if np.isfinite(lo).any() else -np.inf
-    lwn = np.asarray(log_weights, float)
     boot = mode_bootstrap(table, {"rule": "likelihood", "tau": tau}, list(prior),
                           resamples=BOOTSTRAP_DRAWS, seed=BOOTSTRAP_SEED)
     rows = []
@@ -357,8 +359,7 @@ def mode_evidence(table: pd.DataFrame, log_omega, log_weights, prior: dict, tau:
                      "log_evidence": float(lz), "two_ln_bf": float(two_ln_b),
                      "strength": _strength(two_ln_b), "ess": effective_size(lo[sel]),
                      "n": int(sel.sum()), "n_usable": int((sel & ok).sum()),
-                     "best_disc": float(d[sel & ok].min()) if (sel & ok).any() else np.nan,
-                     "prior_weight_ess": effective_size(lwn[sel & ok])})
+                     "best_disc": float(d[sel & ok].min()) if (sel & ok).any() else np.nan})
     return pd.DataFrame(rows)
 
 
@@ -366,10 +367,6 @@ def null_draws(observation, draws: int = 200_000, seed: int = 0) -> np.ndarray:
     """``draws`` values of D for a simulated fall that is the scene's own (the measurement
     model of ``observation``: chi-square with n_continuous degrees of freedom plus every
     categorical report's penalty with probability 1 - confidence), fixed seed."""
-    from fallsweep.body.segments import SEGMENTS
-    from fallsweep.inverse.discrepancy import categorical_penalty
-    from fallsweep.inverse.observation import OBSERVABLE_LABELS
-
     rng = np.random.default_rng(seed)
     k = int(observation.n_continuous)
     d = rng.chisquare(k, draws) if k > 0 else np.zeros(draws)

@@ -73,8 +73,7 @@ from fallsweep.inverse.case import (CASE_KEYS, CASE_OPTIONS, METHODS, Case, chec
                                     check_mode_labels, check_options, load_case, resolve_config,
                                     resolve_observation)
 from fallsweep.inverse.posterior import (ESS_TARGET, FLAGGED_STATUS, MIN_ACCEPTED, QUANTILES,
-                                         abc_posterior, credible_intervals, effective_size,
-                                         fit_check, likelihood_posterior, mode_evidence,
+                                         abc_posterior, credible_intervals, fit_check, likelihood_posterior, mode_evidence,
                                          rank_candidates, usable_rows)
 from fallsweep.inverse.proposal import (MAX_ROUNDS, MIN_ELITES, Marginal, Proposal, Stratified,
                                         grid_specs, log_weights, prior_state, refit,
@@ -431,7 +430,7 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
                            ess_target=ess_target, nuisance=nuisance))
     added = sorted(nuisance_specs(cfg, o["nuisance"]))
     cfg = search_config(cfg, o["nuisance"])
-    check_modes(cfg.space, "space")                 # nested modes, labels without rules: warned
+    check_modes(cfg.space, "space")         # overlapping modes, labels without rules: warned
     budget, seed, top_k = o["budget"], o["seed"], o["top_k"]
     elite_fraction, accept_fraction = o["elite_fraction"], o["accept_fraction"]
     rom = cfg.simulation.rom_set
@@ -534,16 +533,13 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     logw = log_weights(table, marginals, proposals, [len(t) for t in tables])
     table["search.flagged"] = flagged
     table["search.log_weight"] = logw
-    info = {}
     if o["posterior"] == "abc":
         post, eps = abc_posterior(table, logw, accept_fraction=accept_fraction,
                                   accept_threshold=accept_threshold)
-        acc = table["sample_id"].isin(post["sample_id"]).to_numpy()
-        lo_all = np.where(acc, logw, -np.inf)
         tau = float("nan")
     else:
         post, info = likelihood_posterior(table, logw, ess_target=o["ess_target"])
-        eps, tau, lo_all = float("nan"), info["tau"], info["log_omega"]
+        eps, tau = float("nan"), info["tau"]
     table["search.accepted"] = table["sample_id"].isin(post["sample_id"]).to_numpy()
     ranked = rank_candidates(table, top_k)
 
@@ -566,7 +562,7 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     if mode_m is not None and o["posterior"] == "likelihood" and len(post):
         prior_m = {str(lev): float(np.exp(mode_m.prior_logpdf([lev])[0]))
                    for lev in mode_m.levels}
-        evidence = mode_evidence(table, lo_all, logw, prior_m, tau).to_dict("records")
+        evidence = mode_evidence(table, info["log_omega"], prior_m, tau).to_dict("records")
     fit = fit_check(table, obs)
     if not fit["explained"]:
         warnings.warn(fit["message"], FitWarning, stacklevel=2)
@@ -586,15 +582,14 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
             "n_simulated": int(sum(simulated)),
             "unknown_facing": bool(unknown_facing), "elite_fraction": elite_fraction,
             "posterior": o["posterior"],
-            "accept": ({"rule": "likelihood", "tau": tau, "ess_target": o["ess_target"],
-                        "sd_scale": math.sqrt(tau) if math.isfinite(tau) else None,
-                        "n_accepted": int(len(post)),
-                        "ess": float(w.sum() ** 2 / np.sum(w ** 2)) if w.size else 0.0}
-                       if o["posterior"] == "likelihood" else
-                       {"rule": "threshold" if accept_threshold is not None else "quantile",
-                        "accept_fraction": accept_fraction, "min_accepted": MIN_ACCEPTED,
-                        "eps": eps, "n_accepted": int(len(post)),
-                        "ess": float(w.sum() ** 2 / np.sum(w ** 2)) if w.size else 0.0}),
+            "accept": {**({"rule": "likelihood", "tau": tau, "ess_target": o["ess_target"],
+                           "sd_scale": math.sqrt(tau) if math.isfinite(tau) else None}
+                          if o["posterior"] == "likelihood" else
+                          {"rule": "threshold" if accept_threshold is not None else "quantile",
+                           "accept_fraction": accept_fraction, "min_accepted": MIN_ACCEPTED,
+                           "eps": eps}),
+                       "n_accepted": int(len(post)),
+                       "ess": float(w.sum() ** 2 / np.sum(w ** 2)) if w.size else 0.0},
             "evidence": evidence,
             "fit": fit,
             "stratified": bool(stratified),
