@@ -8,7 +8,11 @@ after it counts) or ``native.rollouts_native`` (all cores):
 
 * ``old``: the fallsweep tree given by ``--old`` (the fixed 0.5 ms backward-Euler-like step of
   commit 74c8ebb, 6,000 steps per 3 s fall), the baseline;
-* ``new``: this tree, its default (adaptive step, tolerance stepping.TOLERANCE_M).
+* ``new``: this tree, its default (adaptive step, tolerance stepping.TOLERANCE_M), one chunk;
+* ``refill`` (``--refill-chunks R``, MJX): this tree, R chunks of ``batch`` falls through
+  ``Engine.refill`` (``batch`` lanes kept busy across the chunks: a lane whose fall ends takes
+  the next fall of the queue); warmed up on short falls first (the same programs), then timed
+  on R x batch falls.  Its rows are the ``new`` rows bit for bit (tests/test_engine.py).
 
 Reports falls/s, the ratio new / old, attempted steps per second, and the distribution of
 accepted and rejected steps per fall.  Writes ``--out`` (JSON) and prints a Markdown table.
@@ -28,7 +32,7 @@ HERE = Path(__file__).resolve().parents[1]
 
 _WORKER = r"""
 import json, sys, time
-tree, backend, batch, duration, repeat = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
+tree, backend, batch, duration, repeat, chunks = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5]), int(sys.argv[6])
 sys.path.insert(0, tree)
 import numpy as np, jax
 from fallsweep.config import load_config
@@ -37,12 +41,27 @@ from fallsweep import space as space_mod
 from fallsweep.physics import batch as B
 from fallsweep.physics import native as N
 cfg = load_config(str(tree) + "/configs/quickstart.toml",
-                  [f"n_samples={batch}", f"chunk_size={batch}", f"simulation.duration_s={duration}"])
+                  [f"n_samples={batch * chunks}", f"chunk_size={batch}", f"simulation.duration_s={duration}"])
 sc = scenario_of(cfg)
 rows = space_mod.sample(cfg.space, cfg.plan, cfg.n_samples, cfg.seed)
-inp = sc.inputs(rows)
+inp = sc.inputs(rows.iloc[:batch])
 n_steps = int(round(duration / cfg.simulation.dt_s))
-if backend == "mjx":
+if backend == "refill":
+    from fallsweep.engine import Engine, chunk_rows
+    eng = Engine(sc)
+    def run(ns):
+        q = [(i, chunk_rows(rows, i, batch)) for i in range(chunks)]
+        got = {i: res for i, _, res in eng.refill(lambda: q.pop(0) if q else None, batch, ns)}
+        return {k: np.concatenate([got[i][k] for i in range(chunks)]) for k in got[0]}
+    t0 = time.perf_counter()
+    run(max(32, n_steps // 60))
+    first = time.perf_counter() - t0
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        r = run(n_steps)
+        ts.append(time.perf_counter() - t0)
+elif backend == "mjx":
     from mujoco import mjx
     mx = mjx.put_model(sc.model.mj_model)
     inp = jax.device_put(inp)
@@ -62,7 +81,7 @@ else:
         r = N.rollouts_native(sc.static, sc.model, inp, n_steps, sc.head, sc.torso)
         ts.append(time.perf_counter() - t0)
 r = {k: np.asarray(v) for k, v in r.items()}
-out = dict(backend=backend, batch=batch, duration_s=duration, dt_s=cfg.simulation.dt_s,
+out = dict(backend=backend, batch=batch, falls=batch * (chunks if backend == "refill" else 1), duration_s=duration, dt_s=cfg.simulation.dt_s,
            n_steps=n_steps, best_s=min(ts), first_s=first, device=str(jax.devices()[0]),
            status=np.bincount(r["status"], minlength=5).tolist(),
            head_peak_median_N=float(np.median(r["peak_force"][:, sc.head])))
@@ -75,9 +94,9 @@ print("RESULT " + json.dumps(out))
 """
 
 
-def _worker(tree, backend, batch, duration, repeat):
+def _worker(tree, backend, batch, duration, repeat, chunks=1):
     p = subprocess.run([sys.executable, "-c", _WORKER, str(tree), backend, str(batch),
-                        str(duration), str(repeat)], capture_output=True, text=True)
+                        str(duration), str(repeat), str(chunks)], capture_output=True, text=True)
     for line in p.stdout.splitlines():
         if line.startswith("RESULT "):
             return json.loads(line[7:])
@@ -91,6 +110,8 @@ def main(argv=None):
     ap.add_argument("--native", type=int, default=256, help="falls on the native backend (0: skip)")
     ap.add_argument("--duration", type=float, default=3.0)
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--refill-chunks", type=int, default=0,
+                    help="also run R chunks per MJX batch with lane refill (0: skip)")
     ap.add_argument("--out", default=str(HERE / "bench" / "adaptive_speed.json"))
     a = ap.parse_args(argv)
     rows = []
@@ -104,12 +125,18 @@ def main(argv=None):
             r["falls_per_s"] = batch / r["best_s"]
             rows.append(r)
             print(json.dumps(r), flush=True)
+        if backend == "mjx" and a.refill_chunks:
+            r = _worker(HERE, "refill", batch, a.duration, a.repeat, a.refill_chunks)
+            r["version"] = "refill"
+            r["falls_per_s"] = r["falls"] / r["best_s"]
+            rows.append(r)
+            print(json.dumps(r), flush=True)
     meta = dict(date=time.strftime("%Y-%m-%d %H:%M"), cpus=os.cpu_count(),
                 command=" ".join(sys.argv))
     Path(a.out).write_text(json.dumps(dict(meta=meta, runs=rows), indent=1))
     print("\n| backend | batch | old falls/s | new falls/s | new/old | attempts/fall mean (max) "
-          "| accepted p5/p50/p95 | rejected p50 |")
-    print("|---|---|---|---|---|---|---|---|")
+          "| accepted p5/p50/p95 | rejected p50 | refill falls/s (falls) | refill/old |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for backend, batch in runs:
         o = next(r for r in rows if r["backend"] == backend and r["batch"] == batch and r["version"] == "old")
         n = next(r for r in rows if r["backend"] == backend and r["batch"] == batch and r["version"] == "new")
@@ -117,7 +144,10 @@ def main(argv=None):
         print(f"| {backend} | {batch} | {o['falls_per_s']:.0f} | {n['falls_per_s']:.0f} | "
               f"{n['falls_per_s'] / o['falls_per_s']:.2f} | {n['attempts_mean']:.0f} "
               f"({n['attempts_max']}) | {acc[5]:.0f}/{acc[50]:.0f}/{acc[95]:.0f} | "
-              f"{n['rejected']['50']:.0f} |")
+              f"{n['rejected']['50']:.0f} | " + (
+                  f"{f['falls_per_s']:.0f} ({f['falls']}) | {f['falls_per_s'] / o['falls_per_s']:.2f} |"
+                  if (f := next((r for r in rows if r["backend"] == "refill" and r["batch"] == batch), None))
+                  else "- | - |"))
 
 
 if __name__ == "__main__":

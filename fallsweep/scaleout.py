@@ -112,7 +112,10 @@ def iter_local(engine: Engine, samples: pd.DataFrame, chunk: int, n_steps: int,
     ``(chunk index, table, info)`` as each finishes (info: the device that ran it).
 
     One feeding thread per device pulls chunk indices from a shared queue (a device that is
-    done early takes the next chunk) and keeps ``_DEPTH`` chunks in flight on its device.
+    done early takes the next chunk) and keeps ``_DEPTH`` chunks in flight on its device; on
+    the MJX backend, with more chunks than devices, a device instead keeps its ``chunk`` lanes
+    busy across the chunks it takes (lane refill, fallsweep.engine: a chunk no longer waits
+    for its slowest fall; the rows are the same bits).
     Closing the generator early (an interrupted or failed run) stops the threads from taking
     new chunks; the chunks already on a device finish there and are dropped, and the close
     returns once they have (a process must not exit with device work running: XLA aborts)."""
@@ -126,12 +129,33 @@ def iter_local(engine: Engine, samples: pd.DataFrame, chunk: int, n_steps: int,
     out: queue.Queue = queue.Queue()
     stop = threading.Event()
 
+    refill = engine.backend == "mjx" and len(todo) > len(devs)
+
+    def next_chunk():
+        if stop.is_set():
+            return None
+        try:
+            i = work.get_nowait()
+        except queue.Empty:
+            return None
+        return i, chunk_rows(samples, i, chunk)
+
+    def feed_refill(dev, place):
+        lanes = engine.refill(next_chunk, chunk, n_steps, place, cancel=stop.is_set)
+        try:
+            for j, rows, res in lanes:
+                out.put((j, engine.fetch(rows, res), {"device": str(dev)}))
+        finally:
+            lanes.close()     # waits for the round in flight
+
     def feed(dev):
         pending: collections.deque = collections.deque()
         try:
             # the single default device keeps the exact call of the one-device sweep
             place = None if default else dev
-            while not stop.is_set():
+            if refill:
+                feed_refill(dev, place)
+            while not refill and not stop.is_set():
                 try:
                     i = work.get_nowait()
                 except queue.Empty:

@@ -1,7 +1,9 @@
 """The sweep engine: determinism, resume, batched vs single, online reductions vs a stored
 trajectory, behaviour (push from behind -> prone; higher platform -> further landing).
 
-All sweeps here share one compiled program: duration 2.0 s, dt 0.5 ms, chunks of 4."""
+All sweeps here share one compiled program: duration 2.0 s, chunks of 4 (the direct rollouts
+run N_STEPS largest steps, the sweeps 2.0 s / 2^-11 s; the number is an argument of the same
+program)."""
 
 import jax
 import numpy as np
@@ -204,3 +206,32 @@ def test_subject_dimensions_are_swept_in_the_same_compiled_program(push_table, t
     for h in (1.55, 1.95):
         assert peak[(h, 95.0)] > peak[(h, 55.0)]
     assert (df["final.label"] == "prone").all()
+
+
+def test_lane_refill_rows_are_the_one_call_chunks(push_table, single):
+    """The sweep of two chunks on one device ran with lane refill (fallsweep.engine): each row
+    is bit for bit the row of its chunk run in one call (the same programs at the same batch;
+    advancing in rounds is advancing once, decision T7)."""
+    from fallsweep.engine import Engine, chunk_rows
+
+    sc, _, samples, _, _, _ = single
+    eng = Engine(sc)
+    n = int(round(PUSH["simulation"]["duration_s"] / load_config(PUSH).simulation.dt_s))
+    one_call = pd.concat([eng.run_chunk(chunk_rows(samples, i, 4), 4, n) for i in (0, 1)],
+                         ignore_index=True)
+    pd.testing.assert_frame_equal(push_table[one_call.columns], one_call, check_exact=True)
+    # uneven chunks (4 lanes: chunks of 4, 3 and 1 falls), lanes freed mid-queue and idle at
+    # the end: the same rows
+    queue = [(0, chunk_rows(samples, 0, 4)), (1, samples.iloc[4:7].reset_index(drop=True)),
+             (2, samples.iloc[7:8].reset_index(drop=True))]
+    got = {i: eng.fetch(rows, res)
+           for i, rows, res in eng.refill(lambda: queue.pop(0) if queue else None, 4, n)}
+    assert sorted(got) == [0, 1, 2] and [len(got[i]) for i in range(3)] == [4, 3, 1]
+    pd.testing.assert_frame_equal(pd.concat([got[i] for i in range(3)], ignore_index=True),
+                                  one_call, check_exact=True)
+    # cancelled: ends after the round in flight, no partial chunk yielded
+    queue = [(0, chunk_rows(samples, 0, 4)), (1, chunk_rows(samples, 1, 4))]
+    assert list(eng.refill(lambda: queue.pop(0) if queue else None, 4, n,
+                           cancel=lambda: True)) == []
+    with pytest.raises(ValueError, match="backend: lane refill is for the mjx backend"):
+        next(Engine.of(load_config({**PUSH, "backend": "native"})).refill(lambda: None, 4, n))
