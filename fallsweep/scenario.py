@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from fallsweep import _jaxenv  # noqa: F401
 
+import copy
 import functools
 from dataclasses import dataclass
 
@@ -35,6 +36,7 @@ from fallsweep.body.anthropometry import Subject, segment_table
 from fallsweep.body.builder import BodyModel, build_model
 from fallsweep.body.environment import Environment
 from fallsweep.body.segments import TREE_ORDER
+from fallsweep.body.stance import STANCE_TOL_M, START_VELOCITIES, stance_qvel
 from fallsweep.physics import stepping
 from fallsweep.config import SweepConfig
 from fallsweep.physics import contact as contact_mod
@@ -142,6 +144,7 @@ class BodyVariant:
     pair_offset: np.ndarray  # (14,)
     root_rel: np.ndarray    # (3,) mid-hip above the start surface at standing
     table: pd.DataFrame
+    mj: object = None       # its MuJoCo model on the host, built when first needed
 
 
 def _on_host(method):
@@ -229,6 +232,28 @@ class Scenario:
             self._variants[k] = self._variant(s)
         return self._variants[k]
 
+    def _host_model(self, v: BodyVariant):
+        """A MuJoCo model of body variant ``v`` (the base model with its fields), built once."""
+        if v.mj is None:
+            mm = copy.copy(self.model.mj_model)
+            for k, a in v.fields.items():
+                getattr(mm, k)[:] = a
+            v.mj = mm
+        return v.mj
+
+    @staticmethod
+    def _stance_rows(samples: pd.DataFrame) -> np.ndarray:
+        """Rows whose ``start_velocity`` is "stance" (fallsweep.body.stance)."""
+        if "start_velocity" not in samples.columns:
+            return np.zeros(len(samples), bool)
+        vals = [DEFAULTS["start_velocity"] if x is None else str(x)
+                for x in samples["start_velocity"].to_numpy()]
+        bad = sorted(set(vals) - set(START_VELOCITIES))
+        if bad:
+            raise ValueError(f"start_velocity: {bad[0]!r} is not a start; allowed: "
+                             f"{', '.join(START_VELOCITIES)}")
+        return np.asarray(vals, dtype=object) == "stance"
+
     def inputs(self, samples: pd.DataFrame) -> FallInputs:
         """Batched FallInputs (numpy leaves, leading axis = rows of ``samples``), built by
         columns: float32 / int32 leaves (``_np_canonical``), each row the same bits as that row
@@ -308,6 +333,11 @@ class Scenario:
         qv = np.zeros((n, m.mj_model.nv))
         qv[:, :3] = v_lin + np.cross(w, root - pivot)
         qv[:, 3:6] = (np.swapaxes(R, 1, 2) @ w[:, :, None])[:, :, 0]
+        # a raised body (root_height_offset) stands on nothing: its start stays rigid
+        stance = self._stance_rows(samples) & (get("root_height_offset_m") <= STANCE_TOL_M)
+        for i in np.flatnonzero(stance):    # fallsweep.body.stance: feet on the support still
+            qv[i] = stance_qvel(self._host_model(variants[body[i]]), q[i], qv[i], v_lin[i],
+                                m.dof_names)
 
         # push: segment names numbered in order of first appearance (an unknown one raises)
         seg_default = str(DEFAULTS.get("push_segment"))

@@ -58,7 +58,7 @@ def test_head_drop_and_height_falls(report):
     h = rep["height"].set_index("scenario")
     assert (h["landing_pelvis_m"] > 0).all()                # beyond the platform edge
     assert (h["flagged"] == 0).all()
-    assert list(h["platform_m"]) == [3.0, 3.0, 6.0, 6.0]
+    assert list(h["platform_m"]) == [3.0, 3.0, 3.0, 6.0, 6.0, 6.0]
     # the inferred launch speed is the landing distance over the pelvis's fall time
     t_fall = np.sqrt(2 * (h["platform_m"] + 0.94) / 9.81)
     runs = out / "validation" / "runs" / "native"
@@ -67,7 +67,11 @@ def test_head_drop_and_height_falls(report):
         gait6["landing.pelvis.distance_m"].mean() / t_fall["height_gait_step_6m"], rel=1e-9)
     assert list(h["inferred_within_accident_band"]) == list(h["inferred_launch_mps"] < 2.0)
     # from twice the height the same start lands farther out
-    assert h.at["height_gait_step_6m", "landing_pelvis_m"] > h.at["height_gait_step", "landing_pelvis_m"]
+    for start in ("height_gait_step", "height_step_off"):
+        assert h.at[f"{start}_6m", "landing_pelvis_m"] > h.at[start, "landing_pelvis_m"]
+    # a step into the void leads with the swing foot; tripping over the edge does not
+    assert h.at["height_step_off", "first_impact"] in ("r_foot", "r_lower_leg")
+    assert h.at["height_step_off", "landing_pelvis_m"] < h.at["height_gait_step", "landing_pelvis_m"]
 
 
 def test_human_checks_are_what_they_say(report):

@@ -68,6 +68,11 @@ PARAMETERS: dict[str, Param] = {p.name: p for p in (
     _p("wy_radps", "rad/s", -20, 20,
        "initial root angular velocity about world y (+ = pitching forward)"),
     _p("wz_radps", "rad/s", -20, 20, "initial root angular velocity about world z"),
+    Param("start_velocity", "", 0.0, 0.0,
+          "how the launch velocity (vx, vy) is given to the body: \"rigid\" (every segment "
+          "at it, the feet sliding) or \"stance\" (the feet on the support stay still, the "
+          "stance legs vault over them, the whole-body CoM at (vx, vy); fallsweep.body.stance)",
+          categorical=True, choices=("rigid", "stance"), default="rigid"),
     _p("push_force_N", "N", 0, 20000, "magnitude of the external push"),
     _p("push_azimuth_deg", "deg", -360, 360,
        "push direction in the horizontal plane, 0 = +x (forward), 90 = +y (to the left)"),

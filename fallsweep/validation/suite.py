@@ -6,8 +6,10 @@
 2. Head drop of 49 CFR 572.32 (376 mm, 225-275 g) with the default ground contact.
 3. Convergence (``--full``): scenario 4's nominal fall on the adaptive step against fixed steps
    of 2^-16 s; MJX vs MuJoCo C on it (the seven-fall study is bench/convergence.py).
-4. Falls from 3 m (seed Fig. 6) and 6 m: gait step and unbalanced start: landing distance, first
-   impact, final posture, against the ballistic estimate d = v sqrt(2h/g) (Cross 2008); the
+4. Falls from 3 m (seed Fig. 6) and 6 m: a gait step leaving the edge by toe-catch (the feet at
+   the edge, the body pitching over it) and by step-off (the swing leg into the void), both on
+   the anchored-stance start (fallsweep.body.stance), and the unbalanced start: landing
+   distance, first impact, final posture, against the ballistic estimate d = v sqrt(2h/g) (Cross 2008); the
    launch speed inferred from the landing against the band below 2 m/s where an accident cannot
    be told from a push (Cross 2006).
 5. Human checks (issue 16): the default human body's backward and sideways standing falls on
@@ -91,8 +93,10 @@ def plot_height(height: pd.DataFrame, path: Path) -> None:
            label="fallsweep pelvis landing")
     ax.plot(x, height["ballistic_pelvis_m"], "k_", markersize=24, mew=2,
             label="ballistic, launch speed only")
-    names = [s.replace("height_", "").replace("_6m", "").replace("_", " ") for s in height["scenario"]]
-    ax.set_xticks(x, [f"{n}, {h:g} m" for n, h in zip(names, height["platform_m"])], fontsize=8)
+    short = {"gait_step": "toe-catch", "step_off": "step-off", "unbalanced": "unbalanced"}
+    names = [s.replace("height_", "").replace("_6m", "") for s in height["scenario"]]
+    names = [short.get(n, n.replace("_", " ")) for n in names]
+    ax.set_xticks(x, [f"{n}\n{h:g} m" for n, h in zip(names, height["platform_m"])], fontsize=7)
     ax.set_ylabel("distance beyond the edge (m)")
     ax.set_title("Falls from 3 m and 6 m", fontsize=9)
     ax.legend(fontsize=7, loc="lower center")
@@ -102,8 +106,8 @@ def plot_height(height: pd.DataFrame, path: Path) -> None:
 
 
 #: the falls from height: (config, platform height; None = the config's 3 m)
-HEIGHT_RUNS = (("height_gait_step", None), ("height_unbalanced", None),
-               ("height_gait_step", 6.0), ("height_unbalanced", 6.0))
+HEIGHT_RUNS = (("height_gait_step", None), ("height_step_off", None), ("height_unbalanced", None),
+               ("height_gait_step", 6.0), ("height_step_off", 6.0), ("height_unbalanced", 6.0))
 #: below about 2 m/s of horizontal launch speed a jump, push, throw, dive and accidental fall may
 #: be indistinguishable (Cross 2006, J Forensic Sci 51:93; shared/reference/validation-data.md 3)
 ACCIDENT_BAND_MPS = 2.0

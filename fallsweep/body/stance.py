@@ -1,0 +1,98 @@
+"""The anchored-stance start: a walking body whose feet on the ground stay where they are.
+
+``start_velocity = "rigid"`` (the default) gives every segment the launch velocity (vx, vy, vz)
+plus the rotation w about the pivot under the body: a walk-off's feet then slide forward with
+the body and catch at the edge, and every walk-off topples head first (issue 16).  In walking
+the stance leg vaults over the ankle while the trunk stays upright and translates with the hip
+(the inverted-pendulum model of single support: Cavagna, Heglund & Taylor 1977; Kuo, Donelan &
+Ruina 2005, whose stance leg is a rigid strut pivoting about the ankle with the hip at walking
+speed).  ``start_velocity = "stance"``:
+
+* the pelvis and everything above it translate at a horizontal velocity u, with no rotation
+  of their own (the swing leg, a foot off the ground, moves with them), plus the vertical rate
+  that keeps the hip on its arc about the stance foot (a leaning leg's hip moves along the arc,
+  not horizontally);
+* each stance leg (a foot whose lowest point is within STANCE_TOL_M of the body's lowest point,
+  standing on the support) turns at its hip (flexion, abduction) and ankle (flexion) so that the
+  foot's contact point has zero velocity and the foot does not pitch: four conditions a stance
+  foot, solved with the pelvis's vertical rate by least squares (exact in the sagittal plane);
+  the knee keeps its angle (the rigid strut of the inverted pendulum);
+* u is scaled so that the whole-body centre of mass moves at the stated (vx, vy): the
+  horizontal CoM velocity is linear in u (a 2 x 2 solve);
+* vz and the rotation w act as in the rigid start (w about the pivot under the feet, which
+  moves the feet only as far as they lie off the pivot).
+
+A body with no foot on the support starts as in the rigid start: one raised off it
+(``root_height_offset_m`` above STANCE_TOL_M, fallsweep.scenario) or whose lowest point is not a
+foot (lying, sitting).  The state is
+computed on the host with MuJoCo's kinematics and Jacobians (mj_jac, mj_jacSubtreeCom) of the
+fall's own body, and goes into both engines as the fall's initial qvel.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+__all__ = ["STANCE_TOL_M", "START_VELOCITIES", "stance_qvel"]
+
+#: a foot whose lowest point lies within this of the body's lowest point stands on the support
+STANCE_TOL_M = 0.01
+#: the values of the ``start_velocity`` parameter
+START_VELOCITIES = ("rigid", "stance")
+
+_LEGS = (("r_foot", ("r_hip_flexion", "r_hip_abduction", "r_ankle_flexion")),
+         ("l_foot", ("l_hip_flexion", "l_hip_abduction", "l_ankle_flexion")))
+
+
+def _lowest_point(m: mujoco.MjModel, d: mujoco.MjData, g: int) -> np.ndarray:
+    """The lowest point of ellipsoid geom ``g`` (world): centre - S e_z / sqrt(e_z^T S e_z),
+    S = R diag(a^2) R^T."""
+    R = d.geom_xmat[g].reshape(3, 3)
+    a2 = m.geom_size[g] ** 2
+    S = (R * a2) @ R.T
+    return d.geom_xpos[g] - S[:, 2] / np.sqrt(S[2, 2])
+
+
+def stance_qvel(m: mujoco.MjModel, qpos: np.ndarray, qvel_rigid: np.ndarray,
+                v: np.ndarray, dof_names: tuple[str, ...]) -> np.ndarray:
+    """The anchored-stance qvel of one fall (see the module docstring).
+
+    m: the fall's MjModel (its body); qpos: its initial qpos (the start surface's height does
+    not matter: only relative heights and Jacobians are used); qvel_rigid: its rigid-start qvel
+    (launch velocity v plus the rotation about the pivot); v: the launch velocity (3,)."""
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    geoms = [i for i in range(m.ngeom) if m.geom_type[i] == mujoco.mjtGeom.mjGEOM_ELLIPSOID]
+    lowest = min(_lowest_point(m, d, g)[2] for g in geoms)
+    nv = m.nv
+    rows, cols = [], [2]                   # conditions; unknowns: the pelvis's vertical rate,
+    for foot, dofs in _LEGS:               # then the stance legs' hip and ankle rates
+        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, foot)
+        g = int(np.flatnonzero(m.geom_bodyid == b)[0])
+        p = _lowest_point(m, d, g)
+        if p[2] > lowest + STANCE_TOL_M:
+            continue                        # a swing foot: it moves with the pelvis
+        jacp, jacr = np.zeros((3, nv)), np.zeros((3, nv))
+        mujoco.mj_jac(m, d, jacp, jacr, p, b)
+        rows.append(np.vstack([jacp, jacr[1:2]]))   # contact point velocity, foot pitch rate
+        cols += [6 + dof_names.index(n) for n in dofs]
+    basis = np.zeros((2, nv))              # qvel for a unit horizontal pelvis velocity
+    basis[0, 0] = 1.0
+    basis[1, 1] = 1.0
+    if rows:
+        J = np.vstack(rows)
+        for k in range(2):
+            basis[k, cols] = np.linalg.lstsq(J[:, cols], -J @ basis[k], rcond=None)[0]
+    out = np.array(qvel_rigid, np.float64)
+    if not rows or not np.any(v[:2]):
+        return out
+    jc = np.zeros((3, nv))
+    mujoco.mj_jacSubtreeCom(m, d, jc, 1)    # the root's subtree: the whole body
+    A = jc[:2] @ basis.T                    # horizontal CoM velocity per unit pelvis velocity
+    u = np.linalg.solve(A, np.asarray(v[:2], np.float64))
+    out[:2] -= v[:2]                        # the rigid start's translation, replaced by
+    out += u @ basis                        # the vault
+    return out
