@@ -138,7 +138,8 @@ VALIDATION: dict[str, Any] = {
                    "against 2.14 +- 0.63 m/s in real falls (Choi et al. 2015; the head, 3.52 +- "
                    "1.74 against 2.91 +- 0.86, is within 1 SD); friction capped for the explicit "
                    "step lets resting limbs creep; no Hybrid III preset)",
-    "height_falls": "falls from 3 m: peak head forces 35 and 52 kN (6 m: 39 and 88 kN), fatal "
+    "height_falls": "falls from 3 m: peak head forces 28 (step-off), 41 (toe-catch) and 52 kN "
+                    "(unbalanced; 6 m: 44, 86 and 88 kN), fatal "
                     "by any threshold: "
                     "the rigid-ellipsoid head has no skull compliance (bench/RESULTS.md)",
 }
