@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from fallsweep.body.stance import STANCE_TOL_M, stance_qvel
 from fallsweep import scenario as scenario_mod
 from fallsweep import space
 from fallsweep.body.anthropometry import Subject
@@ -89,6 +90,8 @@ def _one(sc: Scenario, r: dict) -> FallInputs:
     qv = np.zeros(m.mj_model.nv)
     qv[:3] = v_lin + np.cross(w, root - pivot)
     qv[3:6] = R.T @ w
+    if str(get("start_velocity")) == "stance" and float(get("root_height_offset_m")) <= STANCE_TOL_M:
+        qv = stance_qvel(sc._host_model(var), q, qv, v_lin, m.dof_names)
 
     seg = str(get("push_segment"))
     si = m.segment_index(seg)
@@ -181,6 +184,8 @@ def random_samples(sc: Scenario, n: int, seed: int, with_none: bool = True) -> p
             rng.shuffle(cols[name])
         elif name == "mode":
             cols[name] = np.array(["push", "slip"] * n, dtype=object)[:n]
+        elif name == "start_velocity":
+            cols[name] = rng.choice(np.array(["rigid", "stance"], dtype=object), n)
         elif name == "stature_m":
             # a few bodies, two of them one rounding step apart (one cached variant)
             cols[name] = rng.choice([1.6, 1.753, 1.80001, 1.80004, 1.9], n)
@@ -204,7 +209,8 @@ def random_samples(sc: Scenario, n: int, seed: int, with_none: bool = True) -> p
     df = pd.DataFrame(cols)
     if with_none:
         optional = ["platform_height_m", "platform_edge_x_m", "friction", "push_segment",
-                    "pitch_deg", "vx_mps", "ground_stiffness_scale", "root_height_offset_m"]
+                    "pitch_deg", "vx_mps", "ground_stiffness_scale", "root_height_offset_m",
+                    "start_velocity"]
         optional += [f"joint.{d}_deg" for d in dofs[::4]] + [f"drive.{d}_deg" for d in dofs[::6]]
         for name in optional:
             col = df[name].to_numpy().astype(object)
