@@ -14,12 +14,10 @@ from __future__ import annotations
 from fallsweep import _jaxenv  # noqa: F401
 
 import functools
-import threading
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from mujoco import mjx
 
 from fallsweep.physics import exported
@@ -255,48 +253,9 @@ def rollouts(static: Static, mx: mjx.Model, inputs: FallInputs, n_steps: int, he
 
     Three compiled programs (start, advance, finish); the duration is an argument of
     ``chunk_advance``, not part of its shape, so every duration runs the same program."""
-    warm = _warm_up(static, mx, inputs, head, torso)
     state = chunk_start(static, mx, inputs, head)
-    if warm is not None:
-        warm.join()
     state = advance_chunk(static, mx, inputs, state, attempt_budget(n_steps), n_steps, head)
     return chunk_finish(static, state, torso)
-
-
-_WARM: set = set()
-
-
-def _warm_up(static: Static, mx: mjx.Model, inputs: FallInputs, head: int, torso: int):
-    """The first chunk of a shape in this process: load the advance and finish programs in a
-    thread while the start program loads and runs (their executables come from the caches,
-    about a second each on a warm process: bench/RESULTS.md).  The thread calls them once on a
-    zero state with no attempt (``k = 0``: the loop does not run), which leaves the same
-    executables ready for the chunk, so the chunk's results do not change.  Only for inputs
-    without an explicit placement (the one-device path); returns the thread, or None."""
-    leaves = jax.tree_util.tree_leaves(inputs)
-    if any(isinstance(x, jax.Array) and len(x.sharding.device_set) != 1 for x in leaves):
-        return None
-    key = (static, head, torso, tuple((np.shape(x), str(np.asarray(x).dtype) if not
-                                       isinstance(x, jax.Array) else str(x.dtype))
-                                      for x in leaves))
-    if key in _WARM:
-        return None
-    _WARM.add(key)
-    shapes = exported.out_shapes("start", start_batch, {"static": static, "head": head},
-                                 (mx, inputs))
-
-    def run():
-        try:
-            zero = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
-            z = jnp.int32(0)
-            st = chunk_advance(static, mx, inputs, zero, z, z, z, head)
-            jax.block_until_ready(chunk_finish(static, st, torso))
-        except Exception:  # noqa: BLE001 - the chunk's own call reports any failure
-            pass
-
-    t = threading.Thread(target=run, name="fallsweep-warm-up", daemon=True)
-    t.start()
-    return t
 
 
 def advance_chunk(static: Static, mx: mjx.Model, inputs: FallInputs, state: State, k: int,
