@@ -36,7 +36,7 @@ from fallsweep.body.anthropometry import Subject, segment_table
 from fallsweep.body.builder import BodyModel, build_model
 from fallsweep.body.environment import Environment
 from fallsweep.body.segments import TREE_ORDER
-from fallsweep.body.stance import STANCE_TOL_M, START_VELOCITIES, stance_qvel
+from fallsweep.body.stance import STANCE_TOL_M, START_VELOCITIES, Stance
 from fallsweep.physics import stepping
 from fallsweep.config import SweepConfig
 from fallsweep.physics import contact as contact_mod
@@ -144,7 +144,7 @@ class BodyVariant:
     pair_offset: np.ndarray  # (14,)
     root_rel: np.ndarray    # (3,) mid-hip above the start surface at standing
     table: pd.DataFrame
-    mj: object = None       # its MuJoCo model on the host, built when first needed
+    stance: object = None   # its stance solver (fallsweep.body.stance), built when first needed
 
 
 def _on_host(method):
@@ -232,14 +232,19 @@ class Scenario:
             self._variants[k] = self._variant(s)
         return self._variants[k]
 
-    def _host_model(self, v: BodyVariant):
-        """A MuJoCo model of body variant ``v`` (the base model with its fields), built once."""
-        if v.mj is None:
+    def _stance(self, v: BodyVariant) -> Stance:
+        """The stance solver of body variant ``v`` (a MuJoCo model of the base model with its
+        fields), built once."""
+        if v.stance is None:
             mm = copy.copy(self.model.mj_model)
             for k, a in v.fields.items():
                 getattr(mm, k)[:] = a
-            v.mj = mm
-        return v.mj
+            v.stance = Stance(mm, self.model.dof_names)
+        return v.stance
+
+    def _host_model(self, v: BodyVariant):
+        """The MuJoCo model of body variant ``v`` on the host."""
+        return self._stance(v).m
 
     @staticmethod
     def _stance_rows(samples: pd.DataFrame) -> np.ndarray:
@@ -336,8 +341,7 @@ class Scenario:
         # a raised body (root_height_offset) stands on nothing: its start stays rigid
         stance = self._stance_rows(samples) & (get("root_height_offset_m") <= STANCE_TOL_M)
         for i in np.flatnonzero(stance):    # fallsweep.body.stance: feet on the support still
-            qv[i] = stance_qvel(self._host_model(variants[body[i]]), q[i], qv[i], v_lin[i],
-                                m.dof_names)
+            qv[i] = self._stance(variants[body[i]])(q[i], qv[i], v_lin[i])
 
         # push: segment names numbered in order of first appearance (an unknown one raises)
         seg_default = str(DEFAULTS.get("push_segment"))

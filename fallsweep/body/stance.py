@@ -34,7 +34,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-__all__ = ["STANCE_TOL_M", "START_VELOCITIES", "stance_qvel"]
+__all__ = ["STANCE_TOL_M", "START_VELOCITIES", "Stance", "stance_qvel"]
 
 #: a foot whose lowest point lies within this of the body's lowest point stands on the support
 STANCE_TOL_M = 0.01
@@ -45,54 +45,66 @@ _LEGS = (("r_foot", ("r_hip_flexion", "r_hip_abduction", "r_ankle_flexion")),
          ("l_foot", ("l_hip_flexion", "l_hip_abduction", "l_ankle_flexion")))
 
 
-def _lowest_point(m: mujoco.MjModel, d: mujoco.MjData, g: int) -> np.ndarray:
-    """The lowest point of ellipsoid geom ``g`` (world): centre - S e_z / sqrt(e_z^T S e_z),
-    S = R diag(a^2) R^T."""
-    R = d.geom_xmat[g].reshape(3, 3)
-    a2 = m.geom_size[g] ** 2
-    S = (R * a2) @ R.T
-    return d.geom_xpos[g] - S[:, 2] / np.sqrt(S[2, 2])
+class Stance:
+    """The stance solver of one body (its MjModel), with its work buffers: call it per fall."""
+
+    def __init__(self, m: mujoco.MjModel, dof_names: tuple[str, ...]):
+        self.m = m
+        self.d = mujoco.MjData(m)
+        self.ell = np.flatnonzero(m.geom_type == mujoco.mjtGeom.mjGEOM_ELLIPSOID)
+        self.legs = []
+        for foot, dofs in _LEGS:
+            b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, foot)
+            g = int(np.flatnonzero(m.geom_bodyid == b)[0])
+            self.legs.append((b, g, [6 + dof_names.index(n) for n in dofs]))
+        nv = m.nv
+        self.jacp, self.jacr, self.jc = np.zeros((3, nv)), np.zeros((3, nv)), np.zeros((3, nv))
+
+    def _lowest(self, g) -> np.ndarray:
+        """Lowest points of ellipsoid geoms ``g`` (world): centre - S e_z / sqrt(e_z^T S e_z),
+        S = R diag(a^2) R^T."""
+        R = self.d.geom_xmat[g].reshape(-1, 3, 3)
+        S = np.einsum("gij,gj,gkj->gik", R, self.m.geom_size[g] ** 2, R)
+        return self.d.geom_xpos[g] - S[:, :, 2] / np.sqrt(S[:, 2, 2])[:, None]
+
+    def __call__(self, qpos: np.ndarray, qvel_rigid: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The anchored-stance qvel of one fall (see the module docstring).
+
+        qpos: its initial qpos (the start surface's height does not matter: only relative
+        heights and Jacobians are used); qvel_rigid: its rigid-start qvel (launch velocity v
+        plus the rotation about the pivot); v: the launch velocity (3,)."""
+        m, d = self.m, self.d
+        nv = m.nv
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        lowest = self._lowest(self.ell)[:, 2].min()
+        rows, cols = [], [2]               # conditions; unknowns: the pelvis's vertical rate,
+        for b, g, dcols in self.legs:      # then the stance legs' hip and ankle rates
+            p = self._lowest([g])[0]
+            if p[2] > lowest + STANCE_TOL_M:
+                continue                    # a swing foot: it moves with the pelvis
+            mujoco.mj_jac(m, d, self.jacp, self.jacr, p, b)
+            rows.append(np.vstack([self.jacp, self.jacr[1:2]]))  # contact point, foot pitch
+            cols += dcols
+        out = np.array(qvel_rigid, np.float64)
+        if not rows or not np.any(v[:2]):
+            return out
+        basis = np.zeros((2, nv))          # qvel for a unit horizontal pelvis velocity
+        basis[0, 0] = 1.0
+        basis[1, 1] = 1.0
+        J = np.vstack(rows)
+        sol = np.linalg.lstsq(J[:, cols], -J[:, :2], rcond=None)[0]     # (unknowns, 2)
+        basis[:, cols] = sol.T
+        mujoco.mj_jacSubtreeCom(m, d, self.jc, 1)    # the root's subtree: the whole body
+        A = self.jc[:2] @ basis.T          # horizontal CoM velocity per unit pelvis velocity
+        u = np.linalg.solve(A, np.asarray(v[:2], np.float64))
+        out[:2] -= v[:2]                   # the rigid start's translation, replaced by
+        out += u @ basis                   # the vault
+        return out
 
 
 def stance_qvel(m: mujoco.MjModel, qpos: np.ndarray, qvel_rigid: np.ndarray,
                 v: np.ndarray, dof_names: tuple[str, ...]) -> np.ndarray:
-    """The anchored-stance qvel of one fall (see the module docstring).
-
-    m: the fall's MjModel (its body); qpos: its initial qpos (the start surface's height does
-    not matter: only relative heights and Jacobians are used); qvel_rigid: its rigid-start qvel
-    (launch velocity v plus the rotation about the pivot); v: the launch velocity (3,)."""
-    d = mujoco.MjData(m)
-    d.qpos[:] = qpos
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_comPos(m, d)
-    geoms = [i for i in range(m.ngeom) if m.geom_type[i] == mujoco.mjtGeom.mjGEOM_ELLIPSOID]
-    lowest = min(_lowest_point(m, d, g)[2] for g in geoms)
-    nv = m.nv
-    rows, cols = [], [2]                   # conditions; unknowns: the pelvis's vertical rate,
-    for foot, dofs in _LEGS:               # then the stance legs' hip and ankle rates
-        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, foot)
-        g = int(np.flatnonzero(m.geom_bodyid == b)[0])
-        p = _lowest_point(m, d, g)
-        if p[2] > lowest + STANCE_TOL_M:
-            continue                        # a swing foot: it moves with the pelvis
-        jacp, jacr = np.zeros((3, nv)), np.zeros((3, nv))
-        mujoco.mj_jac(m, d, jacp, jacr, p, b)
-        rows.append(np.vstack([jacp, jacr[1:2]]))   # contact point velocity, foot pitch rate
-        cols += [6 + dof_names.index(n) for n in dofs]
-    basis = np.zeros((2, nv))              # qvel for a unit horizontal pelvis velocity
-    basis[0, 0] = 1.0
-    basis[1, 1] = 1.0
-    if rows:
-        J = np.vstack(rows)
-        for k in range(2):
-            basis[k, cols] = np.linalg.lstsq(J[:, cols], -J @ basis[k], rcond=None)[0]
-    out = np.array(qvel_rigid, np.float64)
-    if not rows or not np.any(v[:2]):
-        return out
-    jc = np.zeros((3, nv))
-    mujoco.mj_jacSubtreeCom(m, d, jc, 1)    # the root's subtree: the whole body
-    A = jc[:2] @ basis.T                    # horizontal CoM velocity per unit pelvis velocity
-    u = np.linalg.solve(A, np.asarray(v[:2], np.float64))
-    out[:2] -= v[:2]                        # the rigid start's translation, replaced by
-    out += u @ basis                        # the vault
-    return out
+    """``Stance(m, dof_names)(qpos, qvel_rigid, v)``: one fall on its own solver."""
+    return Stance(m, dof_names)(qpos, qvel_rigid, v)
