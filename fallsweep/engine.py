@@ -91,6 +91,26 @@ def _take_rows(inputs, idx):
     return jax.tree_util.tree_map(lambda a: a[idx], inputs)
 
 
+class _Chunk:
+    """A chunk in the lanes: its rows, their inputs, how many falls are still running, and the
+    reductions of those that ended (NumPy, filled row by row)."""
+
+    __slots__ = ("rows", "inputs", "left", "res")
+
+    def __init__(self, rows: pd.DataFrame, inputs):
+        self.rows, self.inputs, self.left, self.res = rows, inputs, len(rows), None
+
+    def keep(self, j: int, res: dict, lane: int) -> bool:
+        """Row ``j``'s reductions from ``lane`` of ``res``; whether the chunk is complete."""
+        if self.res is None:
+            self.res = {k: np.empty((len(self.rows),) + v.shape[1:], v.dtype)
+                        for k, v in res.items()}
+        for k, v in res.items():
+            self.res[k][j] = v[lane]
+        self.left -= 1
+        return self.left == 0
+
+
 def chunk_rows(samples: pd.DataFrame, i: int, chunk: int) -> pd.DataFrame:
     """Rows of chunk ``i`` (0-based) of ``samples`` in chunks of ``chunk``."""
     return samples.iloc[i * chunk:(i + 1) * chunk].reset_index(drop=True)
@@ -162,7 +182,7 @@ class Engine:
         k = round_attempts(n_steps)
         budget = batch.attempt_budget(n_steps)
         queue: collections.deque = collections.deque()    # (chunk index, row in chunk)
-        book: dict = {}       # chunk index -> [rows, inputs, falls left, reductions]
+        book: dict[int, _Chunk] = {}                       # the chunks in the lanes
         owner = np.full((chunk, 2), -1, np.int64)          # (chunk index, row) of each lane
         spent = np.zeros(chunk, np.int64)                  # attempts given to the lane's fall
         lanes = None
@@ -177,7 +197,7 @@ class Engine:
                     item = next_chunk()
                     if item is not None:
                         i, rows = item
-                        book[i] = [rows, self.scenario.inputs(rows), len(rows), None]
+                        book[i] = _Chunk(rows, sc.inputs(rows))
                         queue.extend((i, j) for j in range(len(rows)))
                 if not queue:
                     break
@@ -191,11 +211,11 @@ class Engine:
                 new = assign(free)
                 if len(new):
                     if lanes is None:      # every lane holds some fall's inputs from the start
-                        first = book[owner[new[0], 0]][1]
+                        first = book[owner[new[0], 0]].inputs
                         lanes = _take_rows(first, np.full(chunk, owner[new[0], 1]))
                     for i in np.unique(owner[new, 0]):
                         at = new[owner[new, 0] == i]
-                        _set_rows(lanes, at, _take_rows(book[i][1], owner[at, 1]))
+                        _set_rows(lanes, at, _take_rows(book[i].inputs, owner[at, 1]))
                     spent[new] = 0
                     lanes_dev = put(lanes)
                     fresh = batch.chunk_start(sc.static, mx, lanes_dev, sc.head)
@@ -220,16 +240,9 @@ class Engine:
                        batch.chunk_finish(sc.static, state, sc.torso).items()}
                 for ln in done:
                     i, j = owner[ln]
-                    entry = book[i]
-                    if entry[3] is None:
-                        entry[3] = {key: np.empty((len(entry[0]),) + v.shape[1:], v.dtype)
-                                    for key, v in res.items()}
-                    for key, v in res.items():
-                        entry[3][key][j] = v[ln]
-                    entry[2] -= 1
-                    if entry[2] == 0:
-                        completed.append((int(i), entry[0], entry[3]))
-                        del book[i]
+                    if book[i].keep(j, res, ln):
+                        c = book.pop(i)
+                        completed.append((int(i), c.rows, c.res))
                     owner[ln] = -1
             while completed:
                 yield completed.pop(0)

@@ -148,6 +148,19 @@ def iter_local(engine: Engine, samples: pd.DataFrame, chunk: int, n_steps: int,
         finally:
             lanes.close()     # waits for the round in flight
 
+    def feed_chunks(dev, place, pending):
+        while not stop.is_set():
+            item = next_chunk()
+            if item is not None:
+                i, rows = item
+                pending.append((i, rows, engine.dispatch(rows, chunk, n_steps, place)))
+                if len(pending) < _DEPTH:
+                    continue
+            if not pending:
+                break
+            j, rows, res = pending.popleft()
+            out.put((j, engine.fetch(rows, res), {"device": str(dev)}))
+
     def feed(dev):
         pending: collections.deque = collections.deque()
         try:
@@ -155,20 +168,8 @@ def iter_local(engine: Engine, samples: pd.DataFrame, chunk: int, n_steps: int,
             place = None if default else dev
             if refill:
                 feed_refill(dev, place)
-            while not refill and not stop.is_set():
-                try:
-                    i = work.get_nowait()
-                except queue.Empty:
-                    i = None
-                if i is not None:
-                    rows = chunk_rows(samples, i, chunk)
-                    pending.append((i, rows, engine.dispatch(rows, chunk, n_steps, place)))
-                    if len(pending) < _DEPTH:
-                        continue
-                if not pending:
-                    break
-                j, rows, res = pending.popleft()
-                out.put((j, engine.fetch(rows, res), {"device": str(dev)}))
+            else:
+                feed_chunks(dev, place, pending)
         except BaseException as exc:  # noqa: BLE001 - handed to the driver thread
             out.put(exc)
         finally:

@@ -36,13 +36,13 @@ from fallsweep.body.anthropometry import Subject, segment_table
 from fallsweep.body.builder import BodyModel, build_model
 from fallsweep.body.environment import Environment
 from fallsweep.body.segments import TREE_ORDER
-from fallsweep.body.stance import STANCE_TOL_M, START_VELOCITIES, Stance
+from fallsweep.body.stance import STANCE_TOL_M, Stance
 from fallsweep.physics import stepping
 from fallsweep.config import SweepConfig
 from fallsweep.physics import contact as contact_mod
 from fallsweep.physics import dynamics
 from fallsweep.physics.batch import BodyFields, FallInputs
-from fallsweep.space import DEFAULTS  # each parameter's default, registered in fallsweep.space
+from fallsweep.space import DEFAULTS, PARAMETERS  # each parameter's default and choices
 
 
 def _rot(yaw, pitch, roll):
@@ -242,10 +242,6 @@ class Scenario:
             v.stance = Stance(mm, self.model.dof_names)
         return v.stance
 
-    def _host_model(self, v: BodyVariant):
-        """The MuJoCo model of body variant ``v`` on the host."""
-        return self._stance(v).m
-
     @staticmethod
     def _stance_rows(samples: pd.DataFrame) -> np.ndarray:
         """Rows whose ``start_velocity`` is "stance" (fallsweep.body.stance)."""
@@ -253,10 +249,11 @@ class Scenario:
             return np.zeros(len(samples), bool)
         vals = [DEFAULTS["start_velocity"] if x is None else str(x)
                 for x in samples["start_velocity"].to_numpy()]
-        bad = sorted(set(vals) - set(START_VELOCITIES))
+        allowed = PARAMETERS["start_velocity"].choices
+        bad = sorted(set(vals) - set(allowed))
         if bad:
             raise ValueError(f"start_velocity: {bad[0]!r} is not a start; allowed: "
-                             f"{', '.join(START_VELOCITIES)}")
+                             f"{', '.join(allowed)}")
         return np.asarray(vals, dtype=object) == "stance"
 
     def inputs(self, samples: pd.DataFrame) -> FallInputs:

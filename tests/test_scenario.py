@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fallsweep.body.stance import STANCE_TOL_M, stance_qvel
+from fallsweep.body.stance import STANCE_TOL_M, Stance
 from fallsweep import scenario as scenario_mod
 from fallsweep import space
 from fallsweep.body.anthropometry import Subject
@@ -91,7 +91,7 @@ def _one(sc: Scenario, r: dict) -> FallInputs:
     qv[:3] = v_lin + np.cross(w, root - pivot)
     qv[3:6] = R.T @ w
     if str(get("start_velocity")) == "stance" and float(get("root_height_offset_m")) <= STANCE_TOL_M:
-        qv = stance_qvel(sc._host_model(var), q, qv, v_lin, m.dof_names)
+        qv = Stance(sc._stance(var).m, m.dof_names)(q, qv, v_lin)   # a solver of its own
 
     seg = str(get("push_segment"))
     si = m.segment_index(seg)

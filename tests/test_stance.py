@@ -20,7 +20,7 @@ def scenario():
 
 
 def _state(sc, inp, i, stature=1.753, mass=78.2):
-    mm = sc._host_model(sc.variant(Subject(stature, mass, "male")))
+    mm = sc._stance(sc.variant(Subject(stature, mass, "male"))).m
     d = mujoco.MjData(mm)
     d.qpos[:] = np.asarray(inp.qpos[i], np.float64)
     d.qvel[:] = np.asarray(inp.qvel[i], np.float64)

@@ -34,12 +34,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-__all__ = ["STANCE_TOL_M", "START_VELOCITIES", "Stance", "stance_qvel"]
+__all__ = ["STANCE_TOL_M", "Stance"]
 
 #: a foot whose lowest point lies within this of the body's lowest point stands on the support
 STANCE_TOL_M = 0.01
-#: the values of the ``start_velocity`` parameter
-START_VELOCITIES = ("rigid", "stance")
 
 _LEGS = (("r_foot", ("r_hip_flexion", "r_hip_abduction", "r_ankle_flexion")),
          ("l_foot", ("l_hip_flexion", "l_hip_abduction", "l_ankle_flexion")))
@@ -103,8 +101,3 @@ class Stance:
         out += u @ basis                   # the vault
         return out
 
-
-def stance_qvel(m: mujoco.MjModel, qpos: np.ndarray, qvel_rigid: np.ndarray,
-                v: np.ndarray, dof_names: tuple[str, ...]) -> np.ndarray:
-    """``Stance(m, dof_names)(qpos, qvel_rigid, v)``: one fall on its own solver."""
-    return Stance(m, dof_names)(qpos, qvel_rigid, v)
