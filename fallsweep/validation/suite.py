@@ -81,6 +81,16 @@ def head_drop(plot_path: Path | None = None) -> dict:
                 passed=bool(225 <= peak <= 275), head_mass_kg=h.mass_kg)
 
 
+#: how each falls-from-height run leaves the platform, for the printout and the figure
+_STARTS = {"gait_step": "toe-catch", "step_off": "step-off", "unbalanced": "unbalanced"}
+
+
+def _start_name(scenario: str) -> str:
+    """``height_gait_step_6m`` -> ``toe-catch``."""
+    n = scenario.replace("height_", "").replace("_6m", "")
+    return _STARTS.get(n, n.replace("_", " "))
+
+
 def plot_height(height: pd.DataFrame, path: Path) -> None:
     """Landing distances of the falls from height against the ballistic estimate."""
     import matplotlib
@@ -93,9 +103,7 @@ def plot_height(height: pd.DataFrame, path: Path) -> None:
            label="fallsweep pelvis landing")
     ax.plot(x, height["ballistic_pelvis_m"], "k_", markersize=24, mew=2,
             label="ballistic, launch speed only")
-    short = {"gait_step": "toe-catch", "step_off": "step-off", "unbalanced": "unbalanced"}
-    names = [s.replace("height_", "").replace("_6m", "") for s in height["scenario"]]
-    names = [short.get(n, n.replace("_", " ")) for n in names]
+    names = [_start_name(s) for s in height["scenario"]]
     ax.set_xticks(x, [f"{n}\n{h:g} m" for n, h in zip(names, height["platform_m"])], fontsize=7)
     ax.set_ylabel("distance beyond the edge (m)")
     ax.set_title("Falls from 3 m and 6 m", fontsize=9)
@@ -347,7 +355,7 @@ def print_report(rep: dict) -> None:
     print(f"Head drop 376 mm: {d['peak_g']:.0f} g (corridor 225-275 g): {'pass' if d['passed'] else 'FAIL'}")
     print("Falls from 3 m and 6 m:")
     for _, r in rep["height"].iterrows():
-        print(f"  {r.scenario:30s} landing (pelvis) {r.landing_pelvis_m:.2f} +- {r.landing_pelvis_sd_m:.2f} m "
+        print(f"  {r.scenario:22s} {_start_name(r.scenario):10s} {r.platform_m:g} m  landing (pelvis) {r.landing_pelvis_m:.2f} +- {r.landing_pelvis_sd_m:.2f} m "
               f"from the edge (ballistic {r.ballistic_pelvis_m:.2f}), inferred launch "
               f"{r.inferred_launch_mps:.2f} m/s ({'< ' if r.inferred_within_accident_band else '>= '}"
               f"{ACCIDENT_BAND_MPS:g}, Cross 2006), first impact {r.first_impact}, "
