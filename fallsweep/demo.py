@@ -1,5 +1,5 @@
-"""``make demo`` / ``fallsweep demo``: the embedded default job, end to end, in about a minute on
-a 2-core laptop.
+"""``make demo`` / ``fallsweep demo``: the embedded default job, end to end, in about a minute and
+a half on a 2-core laptop.
 
 It runs :data:`DEMO_CONFIG` (256 pushes on the torso of a standing 1.75 m / 75 kg man, the
 ``quickstart`` preset's space) on the native MuJoCo C backend (float64, every CPU core; about
@@ -24,7 +24,7 @@ DEMO_CONFIG = {
     "seed": 0,
     "chunk_size": 64,
     "backend": "native",
-    "simulation": {"duration_s": 2.5},
+    "simulation": {"duration_s": 6.0},    # as the quickstart's: time to come to rest (C9)
     "subject": {"stature_m": 1.75, "mass_kg": 75.0, "sex": "male"},
     "space": {
         "mode": "push",
@@ -40,10 +40,9 @@ DEMO_CONFIG = {
 #: What each fall status means (fallsweep.physics.reductions), printed under the table.
 STATUS_MEANING = {
     "ok": "came to rest, no numerical trouble",
-    "not_at_rest": "moved by more than 2 cm in the last 0.3 s of the simulated time (mostly "
-                   "rolling and rocking on the ellipsoids: the contacts have no rolling "
-                   "resistance yet, issue 16); its final.* columns are not a rest position - "
-                   "longer duration_s helps",
+    "not_at_rest": "moved by more than 2 cm in the last 0.3 s of the simulated time (still "
+                   "rolling or rocking on the ellipsoids); its final.* columns are not a rest "
+                   "position - longer duration_s helps",
     "penetration": "a segment sank more than 3 cm beyond its soft-tissue layer into a surface: "
                    "deeper than the contact law can represent",
     "unstable": "the integration diverged (NaN or runaway speed); never ranked as a match",

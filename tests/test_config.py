@@ -43,7 +43,8 @@ def test_preset_contents_match_their_purpose():
     assert back.space["wy_radps"]["range"][1] < 0          # backward pitch rate
     assert "joint.r_hip_flexion_deg" in back.space          # nested [space.joint] is flattened
     quick = load_config("quickstart")
-    assert quick.n_samples == 256 and quick.simulation.duration_s <= 3.0
+    # a laptop-sized sweep whose falls have time to come to rest (decision C9: 6 s)
+    assert quick.n_samples == 256 and 4.0 <= quick.simulation.duration_s <= 6.0
 
 
 def test_defaults_fill_missing_keys():
@@ -209,7 +210,7 @@ BAD = [
     (["space.joint.l_wrist_flexion_deg=5"], "space.joint.l_wrist_flexion_deg", "unknown DoF"),
     (["space.push_force_N.grid=[100, 200, 1]"], "space.push_force_N.grid", "n = 1"),
     (["plan=grid"], "space.push_force_N", 'cannot be sampled by plan = "grid"'),
-    (["space.push_t0_s=3.5"], "space.push_t0_s", "simulation.duration_s = 2.5 s"),
+    (["space.push_t0_s=7.5"], "space.push_t0_s", "simulation.duration_s = 6 s"),
     (["space.push_force_N=[1, 2]"], "space.push_force_N", "values = [...]"),
 ]
 

@@ -161,10 +161,11 @@ def test_platform_keeps_a_standing_body_and_a_push_sends_it_to_the_floor(platfor
     xi, t = np.asarray(traj.xipos), np.asarray(traj.time_s)
     # the passive body stands on the top, then folds (knees and hips give way within a second:
     # no muscles; the knee's mid-range torque is the published near-zero one, J7) and sits
-    # back, its legs swinging out over the edge; the platform carries the pelvis throughout
+    # back, its legs swinging out over the edge; the platform carries the pelvis throughout (its
+    # CoM stays above the top: it sits on its soft tissue, decision C8, the feet held, C9)
     assert xi[t <= 0.5][:, :, 2].min() > h - 0.01       # every segment above the top at first
     pelvis = model.segment_index("lower_torso")
-    assert xi[:, pelvis, 2].min() > h + 0.05 and xi[:, pelvis, 0].max() < edge
+    assert xi[:, pelvis, 2].min() > h and xi[:, pelvis, 0].max() < edge
     torso = model.segment_index("upper_torso")
     ctrl = dynamics.no_controls()._replace(
         push_segment=torso, push_force_N=np.array([400.0, 0, 0]), push_t0_s=0.0, push_duration_s=0.3)

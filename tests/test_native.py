@@ -149,11 +149,13 @@ def test_native_matches_cstepper_float64(floor_model, platform_model, tmp_path):
                                                    drive_duration_s=0.2, lock_mask=lock)
     b = _inputs(floor_model, qb, vb, ctrl=ctrl_b)
     # C, D: tipping forward into a wall, into a railing (scene params are per fall)
-    vc = np.zeros(32)
-    vc[4] = 2.5
+    # (the feet hold on the floor, decision C9: the railing lane tips faster to hit hard)
     lanes = []
-    for scene in (dict(wall_on=1.0, wall_x_m=0.32),
-                  dict(railing_on=1.0, railing_x_m=0.22, railing_z_m=1.05, railing_radius_m=0.03)):
+    for scene, pitch_rate in ((dict(wall_on=1.0, wall_x_m=0.32), 2.5),
+                              (dict(railing_on=1.0, railing_x_m=0.22, railing_z_m=1.05,
+                                    railing_radius_m=0.03), 3.5)):
+        vc = np.zeros(32)
+        vc[4] = pitch_rate
         pc = dynamics.default_params(floor_model, env_law=ENVIRONMENT_CONTACT)  # rigid: a hard hit
         pc = pc._replace(scene=pc.scene._replace(**scene))
         lanes.append(_inputs(floor_model, floor_model.standing_qpos(), vc, params=pc))

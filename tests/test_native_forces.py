@@ -41,7 +41,7 @@ import numpy as np
 import pytest
 
 from conftest import lying_supine_qpos
-from fallsweep.body.contacts import ENVIRONMENT_CONTACT, ContactLaw
+from fallsweep.body.contacts import ENVIRONMENT_CONTACT, STICK_XI_M, ContactLaw
 from fallsweep.body.joints import LAWS, rom_rad
 from fallsweep.physics import dynamics, native, passive, rollout
 from fallsweep.physics.batch import FallInputs
@@ -66,7 +66,7 @@ def one(params, ctrl, k):
     qfrc, xfrc, out, K, C = dynamics.applied_forces(
         static, params, ctrl, k["time"], k["qpos"], k["qvel"], k["geom_xpos"], k["geom_xmat"],
         k["geom_size"], k["body_mass"], k["xpos"], k["xmat"], k["xipos"], k["cvel"],
-        k["subtree_com"], k["cdof"])
+        k["subtree_com"], k["cdof"], anchor=k["anchor"])
     com_vel, ang_vel = reductions.segment_velocities(k["cvel"][b], k["xipos"][b],
                                                      k["subtree_com"][1])
     a_lo, a_hi, u_lo, u_hi, _ = passive._stop_terms(k["qpos"][7:], params.law)
@@ -88,6 +88,17 @@ pickle.dump(jax.tree_util.tree_map(np.asarray, res), open(sys.argv[2], "wb"))
 
 KIN = ("time", "qpos", "qvel", "geom_xpos", "geom_xmat", "xpos", "xmat", "xipos", "cvel",
        "subtree_com", "cdof")
+
+
+def _anchors(rng, i):
+    """(G, 4, 3) friction anchors (decision C9) for state i: none in every third state, else
+    random directions (a normal part included, which the law projects out) and lengths
+    0-2.5 STICK_XI_M (inside the spring's range and beyond it, where the anchor slides)."""
+    if i % 3 == 0:
+        return np.zeros((G, 4, 3))
+    d = rng.normal(size=(G, 4, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    return d * rng.uniform(0.0, 2.5 * STICK_XI_M, (G, 4, 1))
 
 
 # ----------------------------------------------------------------------------- random states
@@ -324,12 +335,18 @@ def evaluated(floor_model, tmp_path_factory):
     head = model.segment_index("head")
     nb = native.NativeBatch(static, model, inputs, head)
     c_out, kins = [], []
+    rng = np.random.default_rng(2028)
     for i, (_, q, v, t, _, _) in enumerate(cases):
         d = nb.datas[i]
         d.qpos[:], d.qvel[:], d.time = q, v, t
+        anchor = _anchors(rng, i)
+        nb.clock[i, native.CLOCK_XI:native.CLOCK_XI + anchor.size] = anchor.ravel()
         qfrc, xfrc, K, C, rec = nb.forces(i)
-        c_out.append(dict(qfrc=qfrc, xfrc=xfrc, K=K, C=C, rec=nb.split(rec[None, None])))
+        c_out.append(dict(qfrc=qfrc, xfrc=xfrc, K=K, C=C, rec=nb.split(rec[None, None]),
+                          anchor=nb.last_anchor.reshape(G, 4, 3),
+                          slip_v=nb.last_slip.reshape(G, 4, 3)))
         kin = {k: np.array(getattr(d, k), np.float64) for k in KIN}
+        kin["anchor"] = anchor
         kin.update(geom_size=nb.models[i].geom_size.copy(), body_mass=nb.models[i].body_mass.copy(),
                    dt=np.float64(nb.models[i].opt.timestep))
         kins.append(kin)
@@ -384,6 +401,8 @@ def _agree(case):
     for name in ("qfrc", "xfrc", "K", "C"):
         _close(f"{case.kind} {name}", c[name], j[name])
     out, rec = j["out"], case.rec
+    for name in ("anchor", "slip_v"):
+        _close(f"{case.kind} friction {name}", c[name], out[name])
     b = np.asarray(case.static.body_ids)
     for r, o in (("env_force", "env_force_N"), ("env_depth", "env_depth_m"),
                  ("floor_depth", "floor_depth_m"), ("self_force", "self_force_N")):
@@ -494,6 +513,25 @@ def test_floor_contact(evaluated):
         coulomb += int((~case.j["floor_viscous"] & (fn > 0)).sum())
         clipped += int(((depth > 0) & (fn == 0)).sum())
     assert viscous > 0 and coulomb > 0 and clipped > 0, (viscous, coulomb, clipped)
+
+
+def test_friction_anchor(evaluated):
+    """The friction anchor (decision C9) in both engines: in contact, an anchor within its
+    pre-sliding distance is kept (its tangential part), one beyond it slides back to
+    STICK_XI_M, and the anchor spring changes the friction (the anchor-free law is the
+    regularised friction alone); out of contact the anchor is 0."""
+    held = slid = 0
+    for case in evaluated:
+        a_in, a_out = case.kin["anchor"], case.j["out"]["anchor"]
+        touching = np.linalg.norm(case.j["out"]["slip_v"], axis=-1) > 0
+        n_in = np.linalg.norm(a_in, axis=-1)
+        n_out = np.linalg.norm(a_out, axis=-1)
+        assert np.all(n_out <= STICK_XI_M * (1 + 1e-9))
+        assert np.all(n_out[~touching] == 0.0)
+        slid += int((touching & (n_in > 1.2 * STICK_XI_M)
+                     & np.isclose(n_out, STICK_XI_M, rtol=1e-9)).sum())
+        held += int((touching & (n_in < 0.8 * STICK_XI_M) & (n_out > 0)).sum())
+    assert held >= 5 and slid >= 5, (held, slid)
 
 
 def test_soft_tissue_floor(evaluated):

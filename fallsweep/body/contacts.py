@@ -14,8 +14,9 @@ MuJoCo's own contact solver is switched off.  The normal force's stiffness and d
 integrated linearly implicitly by the engine (fallsweep.physics.dynamics), so Eq. (1) runs at
 the seed's C_max; two limits remain, both documented: the explicit friction's viscous
 coefficient is at most ``DAMPING_CAP * m / 0.5 ms`` (m = segment or reduced pair mass; a
-constant of the law, fallsweep.physics.scheme.FRICTION_DT_S, decision T4), and the
-normal force never pulls (F_n >= 0).
+constant of the law, fallsweep.physics.scheme.FRICTION_DT_S, decision T4), with an anchor
+spring beside it on the environment contacts (STICK_XI_M, decision C9: static friction), and
+the normal force never pulls (F_n >= 0).
 """
 
 from __future__ import annotations
@@ -126,6 +127,15 @@ def environment_laws(segments: tuple[str, ...]) -> ContactLaw:
 #: Fraction of the critical one-step damping m/dt allowed for the (explicit) friction term, dt
 #: the fixed reference step FRICTION_DT_S = 0.5 ms (decisions C4, T4).
 DAMPING_CAP = 0.5
+
+#: Pre-sliding distance of the friction anchor (m; decision C9): an environment contact point
+#: is held by a tangential spring of stiffness mu F_n / STICK_XI_M to the point where it
+#: stuck (the spring-slider of Cundall & Strack 1979, Geotechnique 29:47-65; the "bristle" of
+#: Haessig & Friedland 1991, J Dyn Sys Meas Control 113:354-362); the spring's force reaches
+#: the Coulomb limit mu F_n after STICK_XI_M of slip, and the anchor then slides with the
+#: contact.  1 mm: a regularisation, small beside the 2 cm rest ball (reductions.REST_DISPLACEMENT_M)
+#: and the 0.15 m a scene survey knows a landmark to; the sensitivity is in bench/RESULTS.md.
+STICK_XI_M = 1.0e-3
 
 
 def pair_indices(segments: tuple[str, ...]) -> np.ndarray:

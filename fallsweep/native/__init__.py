@@ -161,7 +161,7 @@ def load(header: str) -> ctypes.CDLL:
                                ctypes.c_int, ctypes.c_int, ctypes.c_long, ctypes.c_int,
                                ctypes.c_void_p, ctypes.c_void_p]
         lib.fs_forces.restype = ctypes.c_int
-        lib.fs_forces.argtypes = [ctypes.c_void_p] * 7
+        lib.fs_forces.argtypes = [ctypes.c_void_p] * 9
         lib.fs_layout.restype = ctypes.c_int
         lib.fs_layout.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_int]
         _LIBS[header] = lib

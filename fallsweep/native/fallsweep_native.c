@@ -240,11 +240,12 @@ typedef struct {
   double force[G][3], torque[G][3];
   double env_force[G], env_normal[G], env_depth[G], self_force[G], floor_depth[G];
   int impact;   /* contact.ContactOutput.impact */
+  double xi[G][4][3], vt[G][4][3];   /* friction anchors after the slip, tangential velocities */
 } cout_t;
 
 /* contact.evaluate */
 static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel* m, const mjData* d,
-                             cout_t* o, lin_t* L) {
+                             const double* xi_in, cout_t* o, lin_t* L) {
   const double* root = d->subtree_com + 3;   /* subtree_com[1] */
   double Sm[G][9];
   const double *c[G], *R[G], *a[G], *xipos[G], *cvel[G];
@@ -328,6 +329,21 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
         double vt[3];
         for (int k = 0; k < 3; k++) vt[k] = v[k] - vn * n[k];
         friction_force(ft, vt, fn, env.mu, c_cap_env, S->v_eps);
+        if (S->stick_xi > 0.0) {
+          /* contact.stick_friction (decision C9): an anchor spring of stiffness mu fn / xi_s
+           * holds the contact point; the anchor slides once it is xi_s away */
+          static const double zero3[3] = {0.0, 0.0, 0.0};
+          const double* x0 = xi_in ? xi_in + (g * 4 + kind) * 3 : zero3;
+          double xn = dot3(x0, n), xt[3];
+          for (int k = 0; k < 3; k++) xt[k] = x0[k] - xn * n[k];
+          double xm = sqrt(dot3(xt, xt));
+          if (xm > S->stick_xi) for (int k = 0; k < 3; k++) xt[k] *= S->stick_xi / xm;
+          double kt = env.mu * fn / S->stick_xi;
+          for (int k = 0; k < 3; k++) ft[k] = ft[k] - kt * xt[k];
+          double fm = sqrt(dot3(ft, ft)), lim = env.mu * fn;
+          if (fm > lim) for (int k = 0; k < 3; k++) ft[k] *= lim / fm;
+          for (int k = 0; k < 3; k++) { o->xi[g][kind][k] = xt[k]; o->vt[g][kind][k] = vt[k]; }
+        }
       }
       double f[3], tq[3], arm[3];
       for (int k = 0; k < 3; k++) { f[k] = fn * n[k] + ft[k]; arm[k] = p[k] - xipos[g][k]; }
@@ -449,7 +465,7 @@ static inline long event_tick(const fs_static* S, double te) {
 /* dynamics.applied_forces at the state of d (after mj_fwdPosition / mj_fwdVelocity): sets
  * d->qfrc_applied and d->xfrc_applied, fills K and C (nv x nv) and, when rec != NULL, the record */
 static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* m, mjData* d, float* rec,
-                           double* Km, double* Cm, long ticks, int* impact) {
+                           double* Km, double* Cm, long ticks, int* impact, double* xi, double* vt_out) {
   const int nv = m->nv;
   double t = d->time;
   const double* q = d->qpos + 7;
@@ -479,8 +495,9 @@ static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* 
 
   cout_t o;
   lin_t L;
-  contact_evaluate(S, P, m, d, &o, &L);
+  contact_evaluate(S, P, m, d, xi, &o, &L);
   if (impact) *impact = o.impact;
+  if (xi) { memcpy(xi, o.xi, sizeof(o.xi)); memcpy(vt_out, o.vt, sizeof(o.vt)); }
   mju_zero(d->xfrc_applied, 6 * m->nbody);
   for (int g = 0; g < G; g++) {
     double* x = d->xfrc_applied + 6 * S->body_ids[g];
@@ -570,7 +587,8 @@ static int lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjD
   mj_fwdPosition(m, d);
   mj_fwdVelocity(m, d);
   int impact = 0;
-  applied_forces(S, P, m, d, rec, Km, Cm, ticks, &impact);
+  double vt[G * 4 * 3];
+  applied_forces(S, P, m, d, rec, Km, Cm, ticks, &impact, cs + CS_XI, vt);
   /* dynamics.mjx_step: environment impacts at stepping.IMPACT_DT_S or finer */
   if (S->adaptive && impact && cs[CS_LEVEL] < S->impact_level) cs[CS_LEVEL] = S->impact_level;
   mj_fwdActuation(m, d);
@@ -634,6 +652,7 @@ static int lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjD
     cs[CS_A + i] = a[i];
   }
   mj_integratePos(m, d->qpos, vth, h);
+  for (int k = 0; k < G * 4 * 3; k++) cs[CS_XI + k] += h * vt[k];   /* decision C9 */
   ticks += nt;
   cs[CS_TICKS] = (double)ticks;
   cs[CS_HAVE] = 1.0;
@@ -645,12 +664,14 @@ static int lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjD
 }
 
 /* Forces of one lane at its current state, without stepping (tests): qfrc_applied and
- * xfrc_applied are left in d, K and C (nv x nv) written, rec (R_SIZE) filled. */
+ * xfrc_applied are left in d, K and C (nv x nv) written, rec (R_SIZE) filled; xi (G x 4 x 3):
+ * the friction anchors, overwritten with the anchors after the slip, vt (G x 4 x 3) the
+ * tangential velocities (decision C9). */
 int fs_forces(const fs_static* S, const fs_lane* P, const mjModel* m, mjData* d, double* Km, double* Cm,
-              float* rec) {
+              float* rec, double* xi, double* vt) {
   mj_fwdPosition(m, d);
   mj_fwdVelocity(m, d);
-  applied_forces(S, P, m, d, rec, Km, Cm, (long)floor(d->time / S->quantum + 0.5), NULL);
+  applied_forces(S, P, m, d, rec, Km, Cm, (long)floor(d->time / S->quantum + 0.5), NULL, xi, vt);
   return 0;
 }
 

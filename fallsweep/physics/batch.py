@@ -85,12 +85,13 @@ def initial_data(static: Static, mx: mjx.Model, inp: FallInputs) -> mjx.Data:
 class State(NamedTuple):
     """What one fall carries from step to step: MJX data, its clock (stepping.Clock), the
     reductions, and the last accepted step's sample (so a replay can read the trajectory off the
-    very program the sweep runs)."""
+    very program the sweep runs), and the friction anchors."""
 
     d: mjx.Data
     clock: stepping.Clock
     c: red.Carry
     last: TrajectorySample
+    anchor: jax.Array        # (G, 4, 3) friction anchors (contact.evaluate, decision C9)
 
 
 def end_ticks(static: Static, n_steps) -> jax.Array:
@@ -108,7 +109,8 @@ def _stepper(static: Static, mx: mjx.Model, inp: FallInputs, head: int, end):
     def one(state: State):
         d, c = state.d, state.c
         qpos_t, qvel_t, ticks = d.qpos, d.qvel, state.clock.ticks
-        d, out, accept, clock = mjx_step(static, mx, d, inp.params, inp.ctrl, state.clock, end)
+        d, out, accept, clock, anchor = mjx_step(static, mx, d, inp.params, inp.ctrl, state.clock,
+                                                 end, state.anchor)
         t = ticks.astype(d.qpos.dtype) * static.quantum
         com_vel, ang_vel = red.segment_velocities(d.cvel[b], d.xipos[b], d.subtree_com[1])
         head_xmat = d.xmat[b[head]].reshape(3, 3)
@@ -120,7 +122,7 @@ def _stepper(static: Static, mx: mjx.Model, inp: FallInputs, head: int, end):
                                   out.floor_depth_m)
         keep = lambda new, old: jax.tree_util.tree_map(
             lambda a, b_: jnp.where(accept, a, b_), new, old)
-        return State(d, clock, keep(c2, c), keep(sample, state.last)), sample, accept
+        return State(d, clock, keep(c2, c), keep(sample, state.last), anchor), sample, accept
 
     return one
 
@@ -131,7 +133,8 @@ def start(static: Static, mx: mjx.Model, inp: FallInputs, head: int) -> State:
     d0 = initial_data(static, mx, inp)
     c0 = red.init(red.grid_of(static), d0.qpos.dtype)
     clock = stepping.start_clock(d0.qvel.shape[0], static.n_levels, d0.qvel.dtype)
-    return State(d0, clock, c0, empty_sample(static, d0))
+    G = len(static.body_ids)
+    return State(d0, clock, c0, empty_sample(static, d0), jnp.zeros((G, 4, 3), d0.qpos.dtype))
 
 
 def empty_sample(static: Static, d: mjx.Data) -> TrajectorySample:

@@ -21,14 +21,18 @@ Geometry (shapes per fallsweep.body.environment):
 Law (seed Eq. 1): F_n = K g^e + STEP(g, 0, d_max, C_max) dg/dt, with F_n >= 0 (a contact never
 pulls), and regularised Coulomb friction
 F_t = -v_t min(mu F_n / sqrt(|v_t|^2 + v_eps^2), DAMPING_CAP m / FRICTION_DT_S), m the (reduced) mass of the
-pair (the cap keeps the explicit friction stable; docs/decisions.md C4).  The normal force's
+pair (the cap keeps the explicit friction stable; docs/decisions.md C4); on the environment
+contacts plus an anchor spring -(mu F_n / STICK_XI_M) xi, xi the contact point's tangential
+displacement since it stuck (at most STICK_XI_M), the sum at most mu F_n: static friction,
+without which a resting limb under a steady load creeps (decision C9, :func:`stick_friction`).  The normal force's
 local stiffness dF/dg and damping are returned too (``lin_*``): the engine integrates them
 linearly implicitly (fallsweep.physics.dynamics), so Eq. (1) needs no stability cap.
 
 C twin (native backend, fallsweep/native/fallsweep_native.c): ``contact_evaluate`` mirrors
 :func:`evaluate`; ``normal_force``, ``normal_slopes``, ``friction_force``, ``adams_step``,
 ``support_below``, ``min_depth_y_invariant``, ``closest_segment_points`` mirror the functions of
-the same names (the last three ``_``-prefixed here); tests/test_native_forces.py.
+the same names (the last three ``_``-prefixed here; :func:`stick_friction` is inlined in
+``contact_evaluate``); tests/test_native_forces.py.
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fallsweep.body.contacts import DAMPING_CAP, ContactLaw
+from fallsweep.body.contacts import DAMPING_CAP, STICK_XI_M, ContactLaw
 from fallsweep.body.environment import SceneParams
 
 #: friction regularisation velocity (m/s): below it friction fades linearly to zero.
@@ -72,6 +76,12 @@ class ContactOutput(NamedTuple):
     #: a segment moving faster than IMPACT_SPEED_MPS along the normal while in contact, or
     #: approaching a surface it would reach within 1.5 largest steps (``impact_horizon_s``)
     impact: jax.Array = None  #: () bool
+    #: friction anchors (decision C9), (G, 4 environment kinds: floor, wall, platform, railing,
+    #: 3): the anchor displacement after this state's slip (tangent, at most STICK_XI_M), and
+    #: the contact point's tangential velocity; 0 where a kind is not in contact.  The engine
+    #: moves the anchor by h times the velocity after an accepted step (:func:`advance_anchor`)
+    anchor: jax.Array = None
+    slip_v: jax.Array = None
 
 
 def adams_step(x, x0, h0, x1, h1):
@@ -119,6 +129,25 @@ def friction_force(v_t, fn, mu, c_cap):
     speed = jnp.sqrt(jnp.sum(v_t * v_t, axis=-1) + V_EPS * V_EPS)
     coef = jnp.minimum(mu * fn / speed, c_cap)
     return -coef[..., None] * v_t
+
+
+def stick_friction(ft, anchor, n, fn, mu):
+    """Decision C9: the regularised friction ``ft`` plus the anchor spring -mu fn / STICK_XI_M
+    times the anchor's tangential displacement (clipped to STICK_XI_M: the anchor slides), the
+    sum limited to the Coulomb force mu fn.  Returns (friction, the anchor after the slip)."""
+    a_t = anchor - jnp.sum(anchor * n, -1, keepdims=True) * n
+    am = jnp.linalg.norm(a_t, axis=-1)
+    a_t = a_t * jnp.where(am > STICK_XI_M, STICK_XI_M / jnp.where(am > 0, am, 1.0), 1.0)[..., None]
+    ft = ft - (mu * fn / STICK_XI_M)[..., None] * a_t
+    fm = jnp.linalg.norm(ft, axis=-1)
+    lim = mu * fn
+    ft = ft * jnp.where(fm > lim, lim / jnp.where(fm > 0, fm, 1.0), 1.0)[..., None]
+    return ft, a_t
+
+
+def advance_anchor(out: "ContactOutput", h):
+    """The friction anchors after an accepted step of size h (decision C9)."""
+    return out.anchor + h * out.slip_v
 
 
 def _ellipsoid_shape(xmat, size):
@@ -212,7 +241,7 @@ def point_velocity(cvel, subtree_com_root, points):
 
 def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_com_root,
              scene: SceneParams, env_law: ContactLaw, self_law: ContactLaw, pairs, dt,
-             pair_offset_m=0.0, env_mask=1.0, impact_horizon_s=0.0):
+             pair_offset_m=0.0, env_mask=1.0, impact_horizon_s=0.0, anchor=None):
     """All contact forces for one state.
 
     Shapes: geom_* (G, ...) one ellipsoid per segment; xipos, cvel (G, ...) of each geom's body;
@@ -220,7 +249,8 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
     pair_offset_m (P,) capsule overlap at straight standing, subtracted from each pair's
     penetration so that standing is free of self-contact force (like the seed's zero
     compensation of the joint laws; decision C5); env_mask (G,) 0 switches a segment's
-    environment contact off.
+    environment contact off; anchor (G, 4, 3) the friction anchors (decision C9; None: zeros,
+    a contact with no history).
     """
     G = geom_xpos.shape[0]
     c = geom_xpos
@@ -229,8 +259,12 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
     lin = []     # (point, normal, k, c) per environment contact kind
     impacts = []
     emask = jnp.broadcast_to(jnp.asarray(env_mask), (G,)) > 0
+    if anchor is None:
+        anchor = jnp.zeros((G, 4, 3), geom_xpos.dtype)
+    anchors, slips = [], []
 
     def env_contact(p, depth, n):
+        kind = len(lin)
         v = point_velocity(cvel, subtree_com_root, p)
         vn = jnp.sum(v * n, -1)
         fast = jnp.abs(vn) > IMPACT_SPEED_MPS
@@ -240,8 +274,13 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
         impacts.append(jnp.any(fast & near & emask & (depth > -0.5)))
         # the normal damping is integrated implicitly by the engine: no explicit cap needed
         fn = normal_force(depth, -vn, env_law, jnp.inf)
-        ft = friction_force(v - vn[:, None] * n, fn, env_law.mu, c_cap_env)
-        ft = jnp.where((depth > 0.0)[:, None], ft, 0.0)
+        vt = v - vn[:, None] * n
+        ft = friction_force(vt, fn, env_law.mu, c_cap_env)
+        ft, a_t = stick_friction(ft, anchor[:, kind], n, fn, env_law.mu)
+        touching = (depth > 0.0)[:, None]
+        ft = jnp.where(touching, ft, 0.0)
+        anchors.append(jnp.where(touching, a_t, 0.0))
+        slips.append(jnp.where(touching, vt, 0.0))
         f = fn[:, None] * n + ft
         k_n, c_n = normal_slopes(depth, env_law, jnp.inf)
         lin.append((p, n, k_n * (fn > 0), c_n * (fn > 0)))
@@ -320,6 +359,7 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
         lin_k=jnp.concatenate([k for _, _, k, _ in lin] + [k_s * (fn > 0)]),
         lin_c=jnp.concatenate([cc for _, _, _, cc in lin] + [c_s * (fn > 0)]),
         impact=jnp.any(jnp.stack(impacts)),
+        anchor=jnp.stack(anchors, axis=1), slip_v=jnp.stack(slips, axis=1),
     )
 
 

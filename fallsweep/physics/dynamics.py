@@ -210,7 +210,7 @@ def event_ticks(static: Static, ctrl: Controls):
 
 def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpos, qvel,
                    geom_xpos, geom_xmat, geom_size, body_mass, xpos, xmat, xipos, cvel,
-                   subtree_com, cdof, ticks=None, events=None):
+                   subtree_com, cdof, ticks=None, events=None, anchor=None):
     """Generalized forces (nv,), body wrenches (nbody, 6), the contact output, and the stiffness
     and damping matrices (nv, nv) the step integrates implicitly (hard stops, servos and the
     contact normal forces, linearised at this state).
@@ -218,7 +218,8 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
     Arrays are the full MuJoCo arrays (all geoms / bodies); the segment rows are picked here.
     ``ticks``: the clock (fallsweep.physics.stepping) at ``t``; the switches of the push and
     of the set-up drive act on ticks (:func:`event_ticks`, passed as ``events`` by a caller
-    that has them), so they fall on step boundaries; None: ``round(t / quantum)``."""
+    that has them), so they fall on step boundaries; None: ``round(t / quantum)``.
+    ``anchor``: the friction anchors (G, 4, 3) of contact.evaluate (decision C9)."""
     if ticks is None:
         ticks = jnp.round(jnp.asarray(t) / static.quantum).astype(jnp.int32)
     push_on, push_off, released = event_ticks(static, ctrl) if events is None else events
@@ -247,7 +248,7 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
         subtree_com[1], params.scene, params.env_law, params.self_law, jnp.asarray(static.pairs),
         stepping.FRICTION_DT_S,
         params.pair_offset_m, params.env_mask,
-        impact_horizon_s=stepping.IMPACT_HORIZON * static.dt)
+        impact_horizon_s=stepping.IMPACT_HORIZON * static.dt, anchor=anchor)
     xfrc = jnp.zeros((static.nbody, 6), out.xfrc.dtype).at[b].set(out.xfrc)
 
     # push: force at a point of one segment during [t0, t0 + duration)
@@ -265,20 +266,22 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
 
 
 def mjx_step(static: Static, m: mjx.Model, d: mjx.Data, params: PhysicsParams, ctrl: Controls,
-             clock: stepping.Clock, end_ticks):
+             clock: stepping.Clock, end_ticks, anchor):
     """One attempted step of MJX with the seed's laws on the fall's clock (stepping).
 
     Forces at (q_n, v_n, t_n); the linearly implicit theta step of the module docstring with
     h = the clock's step (cut at the end and at events); the controller accepts or rejects.
-    Returns (data after the step, or ``d`` unchanged where rejected or already at the end; the
-    contact output at t_n; accepted; the new clock)."""
+    ``anchor``: the friction anchors (decision C9).  Returns (data after the step, or ``d``
+    unchanged where rejected or already at the end; the contact output at t_n; accepted; the
+    new clock; the anchors after the step)."""
     d0 = d
     events = event_ticks(static, ctrl)
     d = mjx.fwd_position(m, d)
     d = mjx.fwd_velocity(m, d)
     qfrc, xfrc, out, K, C = applied_forces(
         static, params, ctrl, d.time, d.qpos, d.qvel, d.geom_xpos, d.geom_xmat, m.geom_size,
-        m.body_mass, d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.cdof, clock.ticks, events)
+        m.body_mass, d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.cdof, clock.ticks, events,
+        anchor)
     d = d.replace(qfrc_applied=qfrc, xfrc_applied=xfrc)
     d = mjx.fwd_acceleration(m, d)
     if static.adaptive:
@@ -308,4 +311,5 @@ def mjx_step(static: Static, m: mjx.Model, d: mjx.Data, params: PhysicsParams, c
     d = d.replace(qpos=keep(d.qpos, d0.qpos), qvel=keep(d.qvel, d0.qvel),
                   act=keep(d.act, d0.act), time=keep(d.time, d0.time),
                   qacc=keep(d.qacc, d0.qacc), qacc_warmstart=keep(d.qacc_warmstart, d0.qacc_warmstart))
-    return d, out, accept, new_clock
+    anchor = jnp.where(accept, contact_mod.advance_anchor(out, h), anchor)
+    return d, out, accept, new_clock, anchor

@@ -39,10 +39,12 @@ class CStepper:
         self.fn = _forces_fn(static)
         self.last = None
         self.ticks = 0
+        self.anchor = np.zeros((len(static.body_ids), 4, 3))   # friction anchors (C9)
 
     def reset(self, qpos, qvel):
         mujoco.mj_resetData(self.m, self.d)
         self.ticks = 0
+        self.anchor = np.zeros_like(self.anchor)
         self.d.qpos[:] = qpos
         self.d.qvel[:] = qvel
 
@@ -52,7 +54,8 @@ class CStepper:
         mujoco.mj_fwdVelocity(m, d)
         qfrc, xfrc, out, K, C = self.fn(self.params, self.ctrl, d.time, d.qpos, d.qvel, d.geom_xpos,
                                         d.geom_xmat, m.geom_size, m.body_mass, d.xpos, d.xmat,
-                                        d.xipos, d.cvel, d.subtree_com, d.cdof, self.ticks)
+                                        d.xipos, d.cvel, d.subtree_com, d.cdof, self.ticks,
+                                        anchor=self.anchor)
         d.qfrc_applied[:] = np.asarray(qfrc)
         d.xfrc_applied[:] = np.asarray(xfrc)
         mujoco.mj_fwdActuation(m, d)
@@ -67,6 +70,7 @@ class CStepper:
         v_th = d.qvel + th * h * qacc
         d.qvel[:] = d.qvel + h * qacc
         mujoco.mj_integratePos(m, d.qpos, v_th, h)
+        self.anchor = np.asarray(out.anchor) + h * np.asarray(out.slip_v)   # advance_anchor
         self.ticks += 1
         d.time = self.ticks * h
         self.last = out
