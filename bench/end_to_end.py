@@ -45,6 +45,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=1.0)
     ap.add_argument("--chunk", type=int, default=0, help="falls per chunk (0: all in one)")
     ap.add_argument("--backend", default="mjx", choices=("mjx", "native"))
+    ap.add_argument("--repeats", type=int, default=2, help="timed runs of each path (best of)")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     n = args.falls
@@ -72,7 +73,7 @@ def main() -> None:
     rollouts_alone(n_steps)                                    # compile + first run
     compile_s = time.perf_counter() - t0
     best = float("inf")
-    for _ in range(2):
+    for _ in range(args.repeats):
         t0 = time.perf_counter()
         rollouts_alone(n_steps)
         best = min(best, time.perf_counter() - t0)
@@ -82,7 +83,7 @@ def main() -> None:
     rollouts_sps = steps / best
 
     sweep_s = float("inf")
-    for k in range(2):
+    for k in range(args.repeats):
         t0 = time.perf_counter()
         run_sweep(cfg, output_dir=out / f"inproc{k}", progress=False)
         sweep_s = min(sweep_s, time.perf_counter() - t0)
@@ -90,7 +91,7 @@ def main() -> None:
     cmd = [sys.executable, "-m", "fallsweep.cli", "run", "quickstart", "--quiet",
            "--output-dir", str(out / "cli")] + [a for s in sets for a in ("--set", s)]
     cli_s = float("inf")
-    for k in range(2):
+    for k in range(args.repeats):
         shutil.rmtree(out / "cli", ignore_errors=True)
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True, cwd=ROOT,
@@ -105,16 +106,16 @@ def main() -> None:
         f"- machine: {platform.node()}, {os.cpu_count()} CPU cores, {dev}, JAX "
         f"{jax.__version__} on {jax.default_backend()}",
         f"- command: `python bench/end_to_end.py --falls {n} --chunk {chunk} --duration "
-        f"{args.duration} --backend {args.backend}`",
+        f"{args.duration} --backend {args.backend} --repeats {args.repeats}`",
         f"- falls: {n} quickstart pushes, {n_chunks} chunk(s) of {chunk}, {n_steps} largest steps each "
         f"({steps:.3g} steps); first call incl. compile {compile_s:.1f} s (not counted)",
         "",
         "| path | wall s | steps/s | x rollouts |",
         "|---|---|---|---|",
-        f"| rollouts alone ({'Engine.dispatch' if n_chunks == 1 else 'Engine.refill'}, warm, best of 2) | {best:.2f} | {rollouts_sps:.3g} | 1 |",
-        f"| run_sweep in process (warm program, best of 2) | {sweep_s:.2f} | {steps / sweep_s:.3g} | "
+        f"| rollouts alone ({'Engine.dispatch' if n_chunks == 1 else 'Engine.refill'}, warm, best of {args.repeats}) | {best:.2f} | {rollouts_sps:.3g} | 1 |",
+        f"| run_sweep in process (warm program, best of {args.repeats}) | {sweep_s:.2f} | {steps / sweep_s:.3g} | "
         f"{best / sweep_s:.2f} |",
-        f"| `fallsweep run` whole process (warm cache, best of 2) | {cli_s:.2f} | {steps / cli_s:.3g} | "
+        f"| `fallsweep run` whole process (warm cache, best of {args.repeats}) | {cli_s:.2f} | {steps / cli_s:.3g} | "
         f"{best / cli_s:.2f} |",
         "",
         f"Inputs of the {n} falls built by columns in {inputs_s:.3f} s.",

@@ -14,10 +14,10 @@ steps=${*:-speed e2e latency}
 for s in $steps; do
   echo "=== $s $(date -u +%T)"
   case $s in
-    speed) timeout 290 python3 bench/adaptive_speed.py --old .oldtree --batches 4096 --native 256 \
+    speed) timeout 280 python3 bench/adaptive_speed.py --old .oldtree --batches 4096 --native 256 \
              --duration 3.0 --refill-chunks 3 --out "$OUT/adaptive_speed_gpu.json" 2>&1 \
              | tee "$OUT/speed.log" ;;
-    e2e) timeout 170 python3 bench/end_to_end.py --falls 16384 --chunk 8192 --duration 1.0 \
+    e2e) timeout 290 python3 bench/end_to_end.py --falls 8192 --duration 6.0 --repeats 1 \
              --no-write 2>&1 | tee "$OUT/e2e.log" ;;
     latency) timeout 110 python3 bench/latency.py --no-write --backends mjx,native 2>&1 \
              | tee "$OUT/latency.log" ;;

@@ -23,7 +23,7 @@ def test_worked_case_file_loads():
     assert case.name == "platform_3m"
     assert case.config.environment.platform_height_m == 3.0
     assert case.config.environment.platform_edge_x_m == 0.3
-    assert case.config.simulation.duration_s == 3.0
+    assert case.config.simulation.duration_s == 5.0
     assert set(case.config.space["mode"]["values"]) == {"walk_off", "push"}
     assert set(case.observation.positions) == {"head", "lower_torso"}
     assert all(0.1 <= lm.sd_m[0] <= 0.2 for lm in case.observation.positions.values())
