@@ -129,7 +129,7 @@ source):
 Model caveats that apply to all of them (I7): the curves are Hybrid III (HIC, BrIC) or
 cadaver (fracture force) data applied to a rigid 15-ellipsoid multibody model; the head
 forces and accelerations are converged in the time step (adaptive steps, docs/decisions.md
-T1-T9: head peaks within 2.2 % of the limit, HIC15 within 5.9 %; the earlier fixed 0.5 ms
+T1-T9: head peaks within 0.65 % of the limit, HIC15 within 2.7 %; the earlier fixed 0.5 ms
 step read them up to 26 % low, issue 15); the floor is rigid (Hertz penalty law, C2; the trunk
 and limbs through a soft-tissue layer, C8); head acceleration is not CFC-1000 filtered.
 """
@@ -221,7 +221,7 @@ RISK_COLUMNS: tuple[str, ...] = (
 CAVEATS: tuple[str, ...] = (
     "Caveats: Hybrid III (HIC, BrIC) and cadaver (fracture force) criteria applied to a rigid "
     "15-ellipsoid multibody model; rigid floor (Hertz penalty law); head forces and "
-    "accelerations converged in the time step (adaptive steps, head peaks within 2.2 %; issue 15); "
+    "accelerations converged in the time step (adaptive steps, head peaks within 0.65 %; issue 15); "
     "trunk and limbs on a soft-tissue layer fitted to hip-impact data (C8), "
     "the body passive (no protective response, issue 16); no CFC "
     "filtering.",

@@ -88,27 +88,28 @@ VALIDATION: dict[str, Any] = {
     "seed_model": "Pascoletti G, Catelani D, Conti P, Cianetti F, Zanetti EM (2019) "
                   "A multibody simulation of a human fall: model creation and validation. "
                   "Procedia Structural Integrity 24:337-348",
-    "source": "bench/RESULTS.md, sections 'Body fidelity (issue 16, first part)' and 'Human "
-              "checks and falls from 6 m (issue 16)', 2026-12-16; "
+    "source": "bench/RESULTS.md, sections 'Body fidelity (issue 16, first part)', 'Human "
+              "checks and falls from 6 m (issue 16)', 2026-12-16, and 'Static friction (issue "
+              "16, decision C9)', 2026-12-17; "
               "docs/decisions.md, sections Validation (V2, V3), Time stepping (T1-T7) and I7; "
               "README.md 'Reading the numbers'",
     "run": "fallsweep validate --full --backend native: 16 falls per scenario, 2.0 s, adaptive "
-           "step, CPU, 2026-12-16",
+           "step, CPU, 2026-12-17 (with the static friction of C9)",
     "table6_source": "seed Table 6; experiment: Hajiaghamemar et al. (2015) Ann Biomed Eng "
                      "43:2143 (Hybrid III standing falls), mean +- SD",
     # scenario, description, experiment kN, experiment SD kN, seed model kN,
     # fallsweep mean kN, error % of fallsweep vs experiment, within 1 SD of the experiment
     "table6": (
-        (1, "backward, hip flexion", 22.8, 2.1, 22.9, 14.7, -35.3, False),
-        (2, "backward, no hip flexion", 14.9, 4.6, 14.83, 24.2, 62.1, False),
-        (3, "forward, knee flexion", 20.3, 3.7, 21.46, 26.0, 28.2, False),
-        (4, "forward, no knee flexion", 21.6, 6.1, 24.0, 24.7, 14.4, True),
-        (5, "lateral, left upper arm deactivated", 17.1, 2.2, 18.6, 19.5, 13.9, False),
+        (1, "backward, hip flexion", 22.8, 2.1, 22.9, 17.0, -25.3, False),
+        (2, "backward, no hip flexion", 14.9, 4.6, 14.83, 22.4, 50.0, False),
+        (3, "forward, knee flexion", 20.3, 3.7, 21.46, 28.9, 42.2, False),
+        (4, "forward, no knee flexion", 21.6, 6.1, 24.0, 27.3, 26.4, True),
+        (5, "lateral, left upper arm deactivated", 17.1, 2.2, 18.6, 20.3, 18.4, False),
     ),
-    "mean_abs_error_pct": 30.8,
+    "mean_abs_error_pct": 32.5,
     "seed_mean_abs_error_pct": 5.3,
     "target_mean_abs_error_pct": 5.0,
-    "worst_error_pct": 62.1,
+    "worst_error_pct": 50.0,
     "seed_worst_error_pct": 11.0,
     "tuned": "Nothing was tuned against Table 6: every scenario runs on the certified floor, the "
              "ground contact of the 49 CFR 572.32 head drop (decision V3, which withdrew the "
@@ -123,30 +124,29 @@ VALIDATION: dict[str, Any] = {
     "dt_max_ms": 0.488,
     "dt_converged": True,
     "impact_step_us": 15.3,
-    "convergence_head_peak_pct": 2.2,
-    "convergence_hic15_pct": 5.9,
-    "convergence_final_position_m": 0.02,
-    "dt_source": "bench/RESULTS.md 'Converged stepping (issue 15)' and 'Soft-tissue contact "
-                 "(issue 16)': nine reference falls (Table 6 on the certified floor, the human "
-                 "checks, 3 m and 6 m) against fixed 15 and 7.6 us steps with Richardson "
-                 "extrapolation; head peaks within 2.2 %, HIC15 within 5.9 % (scenario 1; the "
-                 "others within 2.9 %)",
+    "convergence_head_peak_pct": 0.65,
+    "convergence_hic15_pct": 2.7,
+    "convergence_final_position_m": 0.015,
+    "dt_source": "bench/RESULTS.md 'Converged stepping (issue 15)' and 'Static friction "
+                 "(issue 16, decision C9)': nine reference falls (Table 6 on the certified floor, "
+                 "the human checks, 3 m and 6 m) against fixed 15 and 7.6 us steps with "
+                 "Richardson extrapolation; head peaks within 0.65 %, HIC15 within 2.7 % (human "
+                 "sideways), final positions within 1.5 cm",
     "old_step_low_pct": 26.0,
     "engines": "float64 MJX and the native MuJoCo C backend take the same adaptive steps; on "
                "256 quickstart falls float32 MJX and float64 native differ by a median 0.02 % "
-               "in head peak and 0.03 % in HIC15 (90th percentiles 0.09 % and 0.12 %), the "
+               "in head peak and 0.04 % in HIC15 (90th percentiles 0.15 % and 0.18 %), the "
                "same posture label for every fall (README.md 'Reading the numbers', "
-               "bench/RESULTS.md 'Soft-tissue contact')",
+               "bench/RESULTS.md 'Static friction')",
     "open_issues": "issue 16 (the human body's trunk and limbs meet the floor through a "
                    "soft-tissue layer fitted to hip-impact data (C8), but the passive body lands "
                    "unlike a person: in sideways standing falls it lands on the shoulder and arm "
-                   "and the hip force is 0.79 +- 0.23 kN against 4.0 +- 1.7 kN measured in "
-                   "humans (Lim & Choi 2020); the head meets the floor at 4.20 +- 2.39 m/s "
-                   "against 2.91 +- 0.86 m/s in real falls (Choi et al. 2015; the pelvis, 1.76 "
-                   "+- 1.14 against 2.14 +- 0.63, is within 1 SD); friction capped for the "
-                   "explicit step lets resting limbs creep; no Hybrid III preset)",
-    "height_falls": "falls from 3 m: peak head forces 28 (step-off), 41 (toe-catch) and 52 kN "
-                    "(unbalanced; 6 m: 44, 86 and 88 kN), fatal "
+                   "and the hip force is 0.85 +- 0.21 kN against 4.0 +- 1.7 kN measured in "
+                   "humans (Lim & Choi 2020); the head meets the floor at 4.14 +- 2.34 m/s "
+                   "against 2.91 +- 0.86 m/s in real falls (Choi et al. 2015; the pelvis, 1.81 "
+                   "+- 1.14 against 2.14 +- 0.63, is within 1 SD); no Hybrid III preset)",
+    "height_falls": "falls from 3 m: peak head forces 27 (step-off), 54 (toe-catch) and 82 kN "
+                    "(unbalanced; 6 m: 35, 90 and 109 kN), fatal "
                     "by any threshold: "
                     "the rigid-ellipsoid head has no skull compliance (bench/RESULTS.md)",
 }
@@ -513,7 +513,7 @@ def _model_section(cfg: Mapping | None = None) -> str:
               f"and impact speeds are within {V['convergence_head_peak_pct']:g} % of the "
               f"converged limit, HIC15 within {V['convergence_hic15_pct']:g} %, and final "
               f"positions within "
-              f"{V['convergence_final_position_m'] * 100:.0f} cm ({V['dt_source']}); the earlier "
+              f"{V['convergence_final_position_m'] * 100:g} cm ({V['dt_source']}); the earlier "
               f"fixed 0.5 ms step read head peaks up to about {V['old_step_low_pct']:.0f} % low.",
             "Peak head forces and the measures derived from them (HIC, accelerations) carry "
             "errors of tens of percent of either sign (Table 6 above) and the rigid-ellipsoid "
