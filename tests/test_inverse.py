@@ -41,6 +41,13 @@ SCENE = {"name": "inverse_test", "chunk_size": BATCH, "backend": "native",
          "simulation": {"duration_s": 2.0},
          "environment": {"platform_height_m": 1.0, "platform_edge_x_m": 0.3}, "space": PRIOR}
 FIXED = {"push_segment": "upper_torso", "push_t0_s": 0.05, "push_duration_s": 0.2}
+#: the recovery test's scene: a 3 m platform, 4 s (the bodies at rest).  From the 1 m platform of
+#: SCENE the static friction of C9 (no slide after landing) leaves a walk-off and a push ending
+#: within each other's spread: true mode 0.49-0.85 over search seeds at budgets 96-192
+#: (bench/RESULTS.md, "Static friction"); from 3 m 0.97-1.0 for the push and, in 5 of 6 seeds,
+#: the walk-off (seed 8: 0.72)
+SCENE_3M = {**SCENE, "simulation": {"duration_s": 4.0},
+            "environment": {"platform_height_m": 3.0, "platform_edge_x_m": 0.3}}
 
 
 # --------------------------------------------------------------------------------------------
@@ -434,10 +441,11 @@ def test_save_and_cli(tmp_path, fake_engine, capsys):
 @pytest.fixture(scope="module")
 def truths():
     """Two known conditions (own seeds), simulated in one batch of the shared program."""
-    cfg = load_config(SCENE)
+    cfg = load_config(SCENE_3M)
     rows = pd.concat([truth_rows("walk_off", seed=101), truth_rows("push", seed=202)],
                      ignore_index=True).assign(sample_id=[0, 1])
-    res = S.evaluate(S._scenario(cfg), rows, N_STEPS, BATCH)
+    res = S.evaluate(S._scenario(cfg), rows, 2 * N_STEPS, BATCH)
+    assert (res["status"] == "ok").all()                                 # at rest
     assert len(res) == 2 and res["sample_id"].tolist() == [0, 1]       # padding dropped
     assert not res["status"].isin(S.FLAGGED_STATUS).any()
     return rows, res
@@ -447,13 +455,12 @@ def truths():
 def test_search_recovers_a_known_condition(truths, i, mode, search_seed):
     rows, res = truths
     truth = rows.iloc[i]
-    # the scene survey: head, pelvis and both feet (with the feet the true mode's probability
-    # is 0.97-0.99 over search seeds, with head and pelvis alone 0.92-0.97: the margin keeps
-    # the >= 0.9 check off the last bits of another CPU's float64 falls)
+    # the scene survey: head, pelvis and both feet (the true mode's probability over search
+    # seeds 0-3, 7, 8: push 0.97-1.00, walk-off 0.97-1.00 but 0.72 at seed 8; see SCENE_3M)
     obs = Observation.from_result(res.iloc[i], landmarks=("head", "pelvis", "l_foot", "r_foot"),
                                   sd_m=0.15, label_confidence=0.9,
                                   head_impact_threshold_N=10000.0)
-    out = S.inverse_search(obs, SCENE, budget=BUDGET, method="cem", seed=search_seed,
+    out = S.inverse_search(obs, SCENE_3M, budget=BUDGET, method="cem", seed=search_seed,
                            batch_size=BATCH)
     # (a) the true mode is the most probable one and the best match's
     probs = out.mode_probabilities

@@ -56,8 +56,10 @@ def test_head_impact_matches_a_fine_fixed_step(s4):
 
 
 def test_fixed_half_millisecond_step_is_what_the_adaptive_step_corrects(s4):
-    """The earlier scheme (theta = 1, fixed 2^-11 s) reads the same head impact 10-25 % low: the
-    error the adaptive step removes (docs/decisions.md T1)."""
+    """The earlier scheme (theta = 1, fixed 2^-11 s) reads the same head impact low, by several
+    times the adaptive step's error: the error the adaptive step removes (docs/decisions.md
+    T1).  Measured with the static friction of C9 (2026-12-17): -2.6 % against the adaptive
+    step's -0.4 %; on the laws before C9 the same scheme read it 10-25 % low."""
     from fallsweep.scenario import scenario_of
     cfg = load_config(S4, S4_NOMINAL)
     sc = scenario_of(cfg)
@@ -65,7 +67,9 @@ def test_fixed_half_millisecond_step_is_what_the_adaptive_step_corrects(s4):
     old = sc.static._replace(adaptive=False, theta=1.0)
     r = native.rollouts_native(old, sc.model, sc.inputs(rows), 2048, sc.head, sc.torso)
     fine = s4[1]["injury.head.peak_force_N"]
-    assert 0.75 * fine < float(r["peak_force"][0, sc.head]) < 0.9 * fine
+    old_err = float(r["peak_force"][0, sc.head]) / fine - 1.0
+    new_err = s4[0]["injury.head.peak_force_N"] / fine - 1.0
+    assert -0.3 < old_err < -0.015 and abs(old_err) > 3.0 * abs(new_err), (old_err, new_err)
 
 
 def test_flat_back_impact_matches_a_fine_fixed_step(floor_model):

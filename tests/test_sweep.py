@@ -198,13 +198,17 @@ def test_subject_dimensions_are_swept_in_the_same_compiled_program(push_table, t
     df = run_sweep(cfg, output_dir=tmp_path, progress=False)
     assert rollouts._cache_size() == before                  # same program as the push sweep
     assert len(df) == 4 and (df["status"] != "unstable").all()
-    # the dimensions reach the physics: a taller head falls from higher, a heavier body lands
-    # harder (native, this push: 26 / 33 kN at 1.55 m and 55 / 95 kg, 40 / 55 kN at 1.95 m)
-    peak = df.set_index(["param.stature_m", "param.mass_kg"])["injury.head.peak_force_N"]
+    # the dimensions reach the physics: a taller head falls from higher, so it meets the floor
+    # faster and harder (native, this push: 4.34 / 4.03 m/s and 31 / 32 kN at 1.55 m and 55 /
+    # 95 kg, 4.78 / 4.72 m/s and 64 / 60 kN at 1.95 m); the mass changes every fall (whether a
+    # heavier body's head lands harder depends on how it falls: at 1.95 m it lands 5 % softer
+    # since the static friction of C9, 2026-12-17)
+    by = df.set_index(["param.stature_m", "param.mass_kg"])
+    peak, speed = by["injury.head.peak_force_N"], by["impact.head.speed_mps"]
     for m in (55.0, 95.0):
-        assert peak[(1.95, m)] > peak[(1.55, m)]
+        assert speed[(1.95, m)] > speed[(1.55, m)] and peak[(1.95, m)] > peak[(1.55, m)]
     for h in (1.55, 1.95):
-        assert peak[(h, 95.0)] > peak[(h, 55.0)]
+        assert abs(peak[(h, 95.0)] / peak[(h, 55.0)] - 1.0) > 0.01
     assert (df["final.label"] == "prone").all()
 
 
