@@ -97,6 +97,11 @@ def cases():
     return out
 
 
+def _set_duration(seconds: float) -> None:
+    global DURATION_S
+    DURATION_S = float(seconds)
+
+
 def scene(height, backend, batch, tolerance=None):
     env = {"platform_edge_x_m": 0.3}
     if height is not None:
@@ -222,6 +227,8 @@ def main():
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--backend", default="native", choices=("native", "mjx"))
     ap.add_argument("--seed", type=int, default=0, help="search seed")
+    ap.add_argument("--duration", type=float, default=DURATION_S,
+                    help="simulated seconds per fall (the truths and the search)")
     ap.add_argument("--only", default="", help="comma-separated case names, run in this order")
     ap.add_argument("--out", default="bench/inverse_recovery.json")
     ap.add_argument("--tables-dir", default="", help="write every case's scored falls here")
@@ -230,6 +237,7 @@ def main():
     ap.add_argument("--landmarks", default="head,pelvis",
                     help="observed final positions (comma-separated segments or aliases)")
     args = ap.parse_args()
+    _set_duration(args.duration)
     import jax
     rows = []
     t0 = time.perf_counter()
