@@ -426,7 +426,7 @@ class NativeBatch:
     @property
     def anchor(self):
         """(B, G, 4, 3) view of the lanes' friction anchors in their clocks (decision C9)."""
-        return self.clock[:, CLOCK_XI:CLOCK_XI + G * 12].reshape(self.n, G, 4, 3)
+        return self.clock[:, CLOCK_XI:CLOCK_SIZE].reshape(self.n, G, 4, 3)
 
     @property
     def ticks(self):

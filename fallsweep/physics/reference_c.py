@@ -19,6 +19,7 @@ import jax
 import mujoco
 import numpy as np
 
+from fallsweep.physics import contact as contact_mod
 from fallsweep.physics.dynamics import Controls, PhysicsParams, Static, applied_forces
 
 
@@ -70,7 +71,7 @@ class CStepper:
         v_th = d.qvel + th * h * qacc
         d.qvel[:] = d.qvel + h * qacc
         mujoco.mj_integratePos(m, d.qpos, v_th, h)
-        self.anchor = np.asarray(out.anchor) + h * np.asarray(out.slip_v)   # advance_anchor
+        self.anchor = np.asarray(contact_mod.advance_anchor(out, h))
         self.ticks += 1
         d.time = self.ticks * h
         self.last = out
