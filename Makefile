@@ -17,8 +17,12 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m fallsweep.cli demo
 
+# two worker processes, each test file on one of them (its module fixtures built once): the
+# suite is compile-bound and single-threaded per compile, so 2 cores give about 1.9x (a clean
+# clone on the 2-core VM: 28 min serial, 14.4 min with -n 2, 2026-12-17).  TEST_WORKERS=0: serial.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 plots: $(STAMP)
 	$(PY) docs/make_joint_plots.py
