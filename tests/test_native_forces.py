@@ -45,6 +45,7 @@ from fallsweep.body.contacts import ENVIRONMENT_CONTACT, STICK_XI_M, ContactLaw
 from fallsweep.body.joints import LAWS, rom_rad
 from fallsweep.physics import dynamics, native, passive, rollout
 from fallsweep.physics.batch import FallInputs
+from fallsweep.physics.contact import N_ENV_KINDS
 
 G = native.G
 RTOL = 1e-10
@@ -91,12 +92,12 @@ KIN = ("time", "qpos", "qvel", "geom_xpos", "geom_xmat", "xpos", "xmat", "xipos"
 
 
 def _anchors(rng, i):
-    """(G, 4, 3) friction anchors (decision C9) for state i: none in every third state, else
+    """(G, N_ENV_KINDS, 3) friction anchors (decision C9) for state i: none in every third state, else
     random directions (a normal part included, which the law projects out) and lengths
     0-2.5 STICK_XI_M (inside the spring's range and beyond it, where the anchor slides)."""
     if i % 3 == 0:
-        return np.zeros((G, 4, 3))
-    d = rng.normal(size=(G, 4, 3))
+        return np.zeros((G, N_ENV_KINDS, 3))
+    d = rng.normal(size=(G, N_ENV_KINDS, 3))
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     return d * rng.uniform(0.0, 2.5 * STICK_XI_M, (G, 4, 1))
 
@@ -343,8 +344,8 @@ def evaluated(floor_model, tmp_path_factory):
         nb.clock[i, native.CLOCK_XI:native.CLOCK_XI + anchor.size] = anchor.ravel()
         qfrc, xfrc, K, C, rec = nb.forces(i)
         c_out.append(dict(qfrc=qfrc, xfrc=xfrc, K=K, C=C, rec=nb.split(rec[None, None]),
-                          anchor=nb.last_anchor.reshape(G, 4, 3),
-                          slip_v=nb.last_slip.reshape(G, 4, 3)))
+                          anchor=nb.last_anchor.reshape(G, N_ENV_KINDS, 3),
+                          slip_v=nb.last_slip.reshape(G, N_ENV_KINDS, 3)))
         kin = {k: np.array(getattr(d, k), np.float64) for k in KIN}
         kin["anchor"] = anchor
         kin.update(geom_size=nb.models[i].geom_size.copy(), body_mass=nb.models[i].body_mass.copy(),

@@ -26,7 +26,7 @@
 /*@STRUCTS@*/
 
 #define NDIRMAX 128                /* directions of the y-invariant contact sets */
-#define NCMAX (4 * G + NPMAX)      /* linearised contacts: 4 environment kinds, the pairs */
+#define NCMAX (NENV * G + NPMAX)   /* linearised contacts: the environment kinds, the pairs */
 
 /* The layouts of the generated header as this compiler made them: which = 0 fs_static, 1
  * fs_lane (byte offsets of the fields, then sizeof), 2 the record (float offsets of the fields,
@@ -240,7 +240,7 @@ typedef struct {
   double force[G][3], torque[G][3];
   double env_force[G], env_normal[G], env_depth[G], self_force[G], floor_depth[G];
   int impact;   /* contact.ContactOutput.impact */
-  double xi[G][4][3], vt[G][4][3];   /* friction anchors after the slip, tangential velocities */
+  double xi[G][NENV][3], vt[G][NENV][3];   /* friction anchors after the slip, tangential velocities */
 } cout_t;
 
 /* contact.evaluate */
@@ -292,7 +292,7 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
     double c_cap_env = S->damping_cap * mass[g] / S->friction_dt;
     double fsum[3] = {0, 0, 0}, tsum[3] = {0, 0, 0}, nsum = 0.0;
     double depth_all = 0.0;
-    for (int kind = 0; kind < 4; kind++) {
+    for (int kind = 0; kind < NENV; kind++) {
       double p[3], n[3], depth;
       if (kind == 0) {
         double low = support_below(c[g], Sm[g], nz, p);
@@ -333,7 +333,7 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
           /* contact.stick_friction (decision C9): an anchor spring of stiffness mu fn / xi_s
            * holds the contact point; the anchor slides once it is xi_s away */
           static const double zero3[3] = {0.0, 0.0, 0.0};
-          const double* x0 = xi_in ? xi_in + (g * 4 + kind) * 3 : zero3;
+          const double* x0 = xi_in ? xi_in + (g * NENV + kind) * 3 : zero3;
           double xn = dot3(x0, n), xt[3];
           for (int k = 0; k < 3; k++) xt[k] = x0[k] - xn * n[k];
           double xm = sqrt(dot3(xt, xt));
@@ -587,7 +587,7 @@ static int lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjD
   mj_fwdPosition(m, d);
   mj_fwdVelocity(m, d);
   int impact = 0;
-  double vt[G * 4 * 3];
+  double vt[G * NENV * 3];
   applied_forces(S, P, m, d, rec, Km, Cm, ticks, &impact, cs + CS_XI, vt);
   /* dynamics.mjx_step: environment impacts at stepping.IMPACT_DT_S or finer */
   if (S->adaptive && impact && cs[CS_LEVEL] < S->impact_level) cs[CS_LEVEL] = S->impact_level;
@@ -652,7 +652,7 @@ static int lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjD
     cs[CS_A + i] = a[i];
   }
   mj_integratePos(m, d->qpos, vth, h);
-  for (int k = 0; k < G * 4 * 3; k++) cs[CS_XI + k] += h * vt[k];   /* decision C9 */
+  for (int k = 0; k < G * NENV * 3; k++) cs[CS_XI + k] += h * vt[k];   /* decision C9 */
   ticks += nt;
   cs[CS_TICKS] = (double)ticks;
   cs[CS_HAVE] = 1.0;
@@ -664,8 +664,8 @@ static int lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjD
 }
 
 /* Forces of one lane at its current state, without stepping (tests): qfrc_applied and
- * xfrc_applied are left in d, K and C (nv x nv) written, rec (R_SIZE) filled; xi (G x 4 x 3):
- * the friction anchors, overwritten with the anchors after the slip, vt (G x 4 x 3) the
+ * xfrc_applied are left in d, K and C (nv x nv) written, rec (R_SIZE) filled; xi (G x NENV x 3):
+ * the friction anchors, overwritten with the anchors after the slip, vt (G x NENV x 3) the
  * tangential velocities (decision C9). */
 int fs_forces(const fs_static* S, const fs_lane* P, const mjModel* m, mjData* d, double* Km, double* Cm,
               float* rec, double* xi, double* vt) {

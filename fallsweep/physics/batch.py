@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
-from fallsweep.physics import exported
+from fallsweep.physics import contact, exported
 from fallsweep.physics import reductions as red
 from fallsweep.physics import stepping
 from fallsweep.physics.dynamics import Controls, PhysicsParams, Static, mjx_step
@@ -91,7 +91,7 @@ class State(NamedTuple):
     clock: stepping.Clock
     c: red.Carry
     last: TrajectorySample
-    anchor: jax.Array        # (G, 4, 3) friction anchors (contact.evaluate, decision C9)
+    anchor: jax.Array        # (G, N_ENV_KINDS, 3) friction anchors (contact.evaluate, decision C9)
 
 
 def end_ticks(static: Static, n_steps) -> jax.Array:
@@ -134,7 +134,8 @@ def start(static: Static, mx: mjx.Model, inp: FallInputs, head: int) -> State:
     c0 = red.init(red.grid_of(static), d0.qpos.dtype)
     clock = stepping.start_clock(d0.qvel.shape[0], static.n_levels, d0.qvel.dtype)
     G = len(static.body_ids)
-    return State(d0, clock, c0, empty_sample(static, d0), jnp.zeros((G, 4, 3), d0.qpos.dtype))
+    anchor = jnp.zeros((G, contact.N_ENV_KINDS, 3), d0.qpos.dtype)
+    return State(d0, clock, c0, empty_sample(static, d0), anchor)
 
 
 def empty_sample(static: Static, d: mjx.Data) -> TrajectorySample:

@@ -53,6 +53,10 @@ V_EPS = 1.0e-3
 #: normal speed above which an environment contact is an impact (the step refines to
 #: stepping.IMPACT_DT_S; docs/decisions.md T3): the rest speed of the reductions
 IMPACT_SPEED_MPS = 1.0
+#: the environment contact kinds, in the order :func:`evaluate` computes them (the friction
+#: anchors' second axis, here, in the MJX state and in the native clock)
+ENV_KINDS = ("floor", "wall", "platform", "railing")
+N_ENV_KINDS = len(ENV_KINDS)
 _N_PLATFORM_DIRS = 33   # quarter circle, 2.8 deg apart
 _N_RAIL_DIRS = 64       # full circle
 
@@ -76,8 +80,7 @@ class ContactOutput(NamedTuple):
     #: a segment moving faster than IMPACT_SPEED_MPS along the normal while in contact, or
     #: approaching a surface it would reach within 1.5 largest steps (``impact_horizon_s``)
     impact: jax.Array = None  #: () bool
-    #: friction anchors (decision C9), (G, 4 environment kinds: floor, wall, platform, railing,
-    #: 3): the anchor displacement after this state's slip (tangent, at most STICK_XI_M), and
+    #: friction anchors (decision C9), (G, N_ENV_KINDS: floor, wall, platform, railing, 3): the anchor displacement after this state's slip (tangent, at most STICK_XI_M), and
     #: the contact point's tangential velocity; 0 where a kind is not in contact.  The engine
     #: moves the anchor by h times the velocity after an accepted step (:func:`advance_anchor`)
     anchor: jax.Array = None
@@ -249,7 +252,7 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
     pair_offset_m (P,) capsule overlap at straight standing, subtracted from each pair's
     penetration so that standing is free of self-contact force (like the seed's zero
     compensation of the joint laws; decision C5); env_mask (G,) 0 switches a segment's
-    environment contact off; anchor (G, 4, 3) the friction anchors (decision C9; None: zeros,
+    environment contact off; anchor (G, N_ENV_KINDS, 3) the friction anchors (decision C9; None: zeros,
     a contact with no history).
     """
     G = geom_xpos.shape[0]
@@ -260,7 +263,7 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
     impacts = []
     emask = jnp.broadcast_to(jnp.asarray(env_mask), (G,)) > 0
     if anchor is None:
-        anchor = jnp.zeros((G, 4, 3), geom_xpos.dtype)
+        anchor = jnp.zeros((G, N_ENV_KINDS, 3), geom_xpos.dtype)
     anchors, slips = [], []
 
     def env_contact(p, depth, n):
@@ -350,6 +353,7 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
     torque = torque.at[i].add(ti).at[j].add(tj)
     self_force = jnp.zeros(G, force.dtype).at[i].add(fmag).at[j].add(fmag)
 
+    assert len(anchors) == N_ENV_KINDS, len(anchors)   # the kinds above, as ENV_KINDS lists
     return ContactOutput(
         xfrc=jnp.concatenate([force, torque], axis=-1),
         env_force_N=env_force, env_normal_N=normal, env_depth_m=depth_all,

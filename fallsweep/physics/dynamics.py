@@ -219,7 +219,7 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
     ``ticks``: the clock (fallsweep.physics.stepping) at ``t``; the switches of the push and
     of the set-up drive act on ticks (:func:`event_ticks`, passed as ``events`` by a caller
     that has them), so they fall on step boundaries; None: ``round(t / quantum)``.
-    ``anchor``: the friction anchors (G, 4, 3) of contact.evaluate (decision C9)."""
+    ``anchor``: the friction anchors (G, N_ENV_KINDS, 3) of contact.evaluate (decision C9)."""
     if ticks is None:
         ticks = jnp.round(jnp.asarray(t) / static.quantum).astype(jnp.int32)
     push_on, push_off, released = event_ticks(static, ctrl) if events is None else events

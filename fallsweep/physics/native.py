@@ -55,6 +55,7 @@ import numpy as np
 from fallsweep import native as native_lib
 from fallsweep.body.contacts import DAMPING_CAP, STICK_XI_M
 from fallsweep.physics import contact as contact_mod
+from fallsweep.physics.contact import N_ENV_KINDS
 from fallsweep.physics import passive
 from fallsweep.physics import reductions as red
 from fallsweep.physics import stepping
@@ -132,9 +133,9 @@ RECORD_FIELDS = (("t", ()), ("ticks", ()), ("env_force", (G,)), ("env_depth", (G
 
 #: A lane's clock (stepping.Clock) as the C code keeps it: doubles, a_prev last (NVMAX).
 CLOCK_FIELDS = ("ticks", "level", "have", "hprev", "nacc", "nrej", "nfloor", "errmax", "a")
-#: then the friction anchors (decision C9): (G, 4 environment kinds, 3) doubles
+#: then the friction anchors (decision C9): (G, N_ENV_KINDS, 3) doubles
 CLOCK_XI = len(CLOCK_FIELDS) - 1 + NVMAX
-CLOCK_SIZE = CLOCK_XI + G * 4 * 3
+CLOCK_SIZE = CLOCK_XI + G * N_ENV_KINDS * 3
 
 
 def _offsets(fields):
@@ -168,7 +169,7 @@ def _c_offsets(table, struct, names):
 def header_source(lane_spec) -> str:
     """The C header generated from the tables above (spliced into fallsweep_native.c)."""
     lane_fields = [(n, "double", None if k is None else (k,)) for n, k in lane_spec]
-    defines = dict(G=G, NH=N_HINGE, NVMAX=NVMAX, NPMAX=NPMAX, FS_MAX_TERMS=MAX_TERMS,
+    defines = dict(G=G, NENV=N_ENV_KINDS, NH=N_HINGE, NVMAX=NVMAX, NPMAX=NPMAX, FS_MAX_TERMS=MAX_TERMS,
                    FS_MAX_VARS=MAX_VARS, FS_MAX_POLY=MAX_POLY)
     defines.update({f"R_{name.upper()}": o for name, (o, _) in RECORD.items()})
     defines["R_SIZE"] = RECORD_SIZE
@@ -425,8 +426,8 @@ class NativeBatch:
 
     @property
     def anchor(self):
-        """(B, G, 4, 3) view of the lanes' friction anchors in their clocks (decision C9)."""
-        return self.clock[:, CLOCK_XI:CLOCK_SIZE].reshape(self.n, G, 4, 3)
+        """(B, G, N_ENV_KINDS, 3) view of the lanes' friction anchors in their clocks (C9)."""
+        return self.clock[:, CLOCK_XI:CLOCK_SIZE].reshape(self.n, G, N_ENV_KINDS, 3)
 
     @property
     def ticks(self):
