@@ -136,7 +136,8 @@ def evaluate_case(name, mode, height, row, extra, args):
         obs = Observation.from_result(truth, landmarks=tuple(args.landmarks.split(",")), sd_m=0.15,
                                       label_confidence=0.9, head_impact_threshold_N=10000.0,
                                       head_impact_confidence=0.9,
-                                      first_impact_confidence=args.first_impact or None)
+                                      first_impact_confidence=args.first_impact or None,
+                                      landing_sd_m=args.landing or None)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = S.inverse_search(obs, scene(height, args.backend, args.batch), budget=args.budget,
@@ -234,6 +235,9 @@ def main():
     ap.add_argument("--tables-dir", default="", help="write every case's scored falls here")
     ap.add_argument("--first-impact", type=float, default=0.0,
                     help="observe the first segment to hit, with this confidence (0: not)")
+    ap.add_argument("--landing", type=float, default=0.0,
+                    help="observe the head's and pelvis's landing distances with this sd in m "
+                         "(0: not)")
     ap.add_argument("--landmarks", default="head,pelvis",
                     help="observed final positions (comma-separated segments or aliases)")
     args = ap.parse_args()
@@ -246,6 +250,7 @@ def main():
             "device": str(jax.devices()[0]), "backend": args.backend, "budget": args.budget,
             "batch": args.batch, "search_seed": args.seed, "case_seed": SEED,
             "landmarks": args.landmarks, "first_impact_confidence": args.first_impact,
+            "landing_sd_m": args.landing,
             "command": " ".join(sys.argv)}
 
     def write():                      # after every case: a killed run keeps what it did

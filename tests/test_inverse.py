@@ -323,6 +323,26 @@ def test_flagged_falls_never_ranked_nor_in_the_posterior(monkeypatch):
     assert counts["unstable"] + counts["penetration"] + counts["airborne"] == flagged.sum()
 
 
+def test_from_result_observes_the_landing_distances_that_exist():
+    rows = fake_results(truth_rows("push", seed=41))
+    row = rows.iloc[0]
+    obs = Observation.from_result(row, landmarks=("head",), landing_sd_m=0.3)
+    # the synthetic table has the pelvis's landing only: the head's is left out
+    assert set(obs.landing) == {"pelvis"}
+    assert obs.landing["pelvis"].value == pytest.approx(row["landing.pelvis.distance_m"], abs=1e-4)
+    assert obs.landing["pelvis"].sd == 0.3
+    assert Observation.from_dict(obs.to_dict()) == obs
+    d = discrepancy(rows, obs)
+    assert d["disc.landing.pelvis.distance_m"].iloc[0] == pytest.approx(0.0, abs=1e-6)
+    off = rows.assign(**{"landing.pelvis.distance_m": rows["landing.pelvis.distance_m"] + 0.6})
+    assert discrepancy(off, obs)["disc.landing.pelvis.distance_m"].iloc[0] == pytest.approx(
+        (0.6 / 0.3) ** 2, rel=1e-3)
+    # a fall that never landed (NaN) gives no landing item
+    nan = row.copy()
+    nan["landing.pelvis.distance_m"] = math.nan
+    assert not Observation.from_result(nan, landmarks=("head",), landing_sd_m=0.3).landing
+
+
 def test_cem_on_a_synthetic_model_recovers_the_condition(fake_engine):
     truth = truth_rows("push", seed=41)
     obs = Observation.from_result(fake_results(truth).iloc[0], sd_m=0.1, label_confidence=0.9,

@@ -558,11 +558,14 @@ class Observation:
                     sd_m: float = 0.15, label_confidence: float | None = None,
                     head_impact_threshold_N: float | None = None,
                     head_impact_confidence: float = DEFAULT_CONFIDENCE,
-                    first_impact_confidence: float | None = None, note: str = "") -> "Observation":
+                    first_impact_confidence: float | None = None,
+                    landing_sd_m: float | None = None, note: str = "") -> "Observation":
         """The observation an investigator would make of a simulated fall (one row of the
         results table, fallsweep.results.results_frame): the final world positions of
-        ``landmarks`` on ``axes``, and optionally its label, head impact and first impact.
-        Used to build synthetic cases from a known initial condition."""
+        ``landmarks`` on ``axes``, and optionally its label, head impact, first impact and the
+        landing distances of the head and pelvis (``landing_sd_m``: their sd; a segment that
+        never landed is left out).  Used to build synthetic cases from a known initial
+        condition."""
         pos = {}
         for name in landmarks:
             seg = _segment(f"landmarks.{name}", name)
@@ -578,6 +581,13 @@ class Observation:
         if first_impact_confidence is not None:
             kw["first_impact"] = {"segment": str(row["impact.first_segment"]),
                                   "confidence": first_impact_confidence}
+        if landing_sd_m is not None:
+            land = {k: {"distance_m": round(float(row[f"landing.{k}.distance_m"]), 4),
+                        "sd_m": landing_sd_m}
+                    for k in ("head", "pelvis")
+                    if math.isfinite(float(row.get(f"landing.{k}.distance_m", math.nan)))}
+            if land:
+                kw["landing"] = land
         return cls(**kw)
 
     # ---------------------------------------------------------------- views

@@ -263,7 +263,7 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
     impacts = []
     emask = jnp.broadcast_to(jnp.asarray(env_mask), (G,)) > 0
     if anchor is None:
-        anchor = jnp.zeros((G, N_ENV_KINDS, 3), geom_xpos.dtype)
+        anchor = jnp.zeros((G, N_ENV_KINDS, 3), jnp.result_type(geom_xpos))
     anchors, slips = [], []
 
     def env_contact(p, depth, n):
