@@ -6,7 +6,9 @@
 #   bash bench/gpu_session.sh [speed32k|speed16k|speed8k|speed|e2e|latency|inverse ...]
 # speed32k: issue 15's baseline batch (32,768) and the native backend on the same host (16k, 8k:
 # smaller batches for a short device budget; FS_SPEED_TIMEOUT, default 430 s); speed:
-# batch 4,096 with lane refill; e2e and latency: issue 14 item 6.
+# batch 4,096 with lane refill; e2e and latency: issue 14 item 6; inverse: issue 17's survey
+# (with landing marks, its scored falls kept for bench/mode_temperature.py) at budget 2,048,
+# about 250 s a case on one H100 (2026-12-17): FS_INV_ONLY=case,case picks two per call.
 set -u
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
@@ -28,8 +30,11 @@ for s in $steps; do
              --no-write 2>&1 | tee "$OUT/e2e.log" ;;
     latency) timeout 110 python3 bench/latency.py --no-write --backends mjx,native 2>&1 \
              | tee "$OUT/latency.log" ;;
-    inverse) timeout 560 python3 bench/inverse_recovery.py --backend mjx --budget 16384 \
-             --batch 4096 --out "$OUT/inverse_recovery_gpu.json" 2>&1 | tee "$OUT/inverse.log" ;;
+    inverse) timeout ${FS_INV_TIMEOUT:-560} python3 bench/inverse_recovery.py --backend mjx \
+             --budget 2048 --batch 1024 --duration 5.0 --first-impact 0.7 --landing 0.3 \
+             --landmarks head,pelvis,l_foot,r_foot,l_hand,r_hand --tables-dir "$OUT/tables" \
+             ${FS_INV_ONLY:+--only $FS_INV_ONLY} --out "$OUT/inverse_recovery_gpu.json" 2>&1 \
+             | tee "$OUT/inverse.log" ;;
   esac
 done
 echo "=== done $(date -u +%T)"
