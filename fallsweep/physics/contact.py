@@ -80,7 +80,8 @@ class ContactOutput(NamedTuple):
     #: a segment moving faster than IMPACT_SPEED_MPS along the normal while in contact, or
     #: approaching a surface it would reach within 1.5 largest steps (``impact_horizon_s``)
     impact: jax.Array = None  #: () bool
-    #: friction anchors (decision C9), (G, N_ENV_KINDS: floor, wall, platform, railing, 3): the anchor displacement after this state's slip (tangent, at most STICK_XI_M), and
+    #: friction anchors (decision C9), (G, N_ENV_KINDS: floor, wall, platform, railing, 3):
+    #: the anchor displacement after this state's slip (tangent, at most STICK_XI_M), and
     #: the contact point's tangential velocity; 0 where a kind is not in contact.  The engine
     #: moves the anchor by h times the velocity after an accepted step (:func:`advance_anchor`)
     anchor: jax.Array = None
@@ -252,8 +253,8 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
     pair_offset_m (P,) capsule overlap at straight standing, subtracted from each pair's
     penetration so that standing is free of self-contact force (like the seed's zero
     compensation of the joint laws; decision C5); env_mask (G,) 0 switches a segment's
-    environment contact off; anchor (G, N_ENV_KINDS, 3) the friction anchors (decision C9; None: zeros,
-    a contact with no history).
+    environment contact off; anchor (G, N_ENV_KINDS, 3) the friction anchors (decision C9;
+    None: zeros, a contact with no history).
     """
     G = geom_xpos.shape[0]
     c = geom_xpos

@@ -169,8 +169,8 @@ def _c_offsets(table, struct, names):
 def header_source(lane_spec) -> str:
     """The C header generated from the tables above (spliced into fallsweep_native.c)."""
     lane_fields = [(n, "double", None if k is None else (k,)) for n, k in lane_spec]
-    defines = dict(G=G, NENV=N_ENV_KINDS, NH=N_HINGE, NVMAX=NVMAX, NPMAX=NPMAX, FS_MAX_TERMS=MAX_TERMS,
-                   FS_MAX_VARS=MAX_VARS, FS_MAX_POLY=MAX_POLY)
+    defines = dict(G=G, NENV=N_ENV_KINDS, NH=N_HINGE, NVMAX=NVMAX, NPMAX=NPMAX,
+                   FS_MAX_TERMS=MAX_TERMS, FS_MAX_VARS=MAX_VARS, FS_MAX_POLY=MAX_POLY)
     defines.update({f"R_{name.upper()}": o for name, (o, _) in RECORD.items()})
     defines["R_SIZE"] = RECORD_SIZE
     defines.update({f"CS_{name.upper()}": i for i, name in enumerate(CLOCK_FIELDS)})
