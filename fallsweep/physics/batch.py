@@ -91,7 +91,7 @@ class State(NamedTuple):
     clock: stepping.Clock
     c: red.Carry
     last: TrajectorySample
-    anchor: jax.Array        # (G, N_ENV_KINDS, 3) friction anchors (contact.evaluate, decision C9)
+    anchor: jax.Array        # (G, N_ENV_KINDS, 3) friction anchors (contact.evaluate, C9)
 
 
 def end_ticks(static: Static, n_steps) -> jax.Array:

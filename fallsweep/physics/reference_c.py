@@ -40,7 +40,8 @@ class CStepper:
         self.fn = _forces_fn(static)
         self.last = None
         self.ticks = 0
-        self.anchor = np.zeros((len(static.body_ids), contact_mod.N_ENV_KINDS, 3))   # friction anchors (C9)
+        # friction anchors (decision C9)
+        self.anchor = np.zeros((len(static.body_ids), contact_mod.N_ENV_KINDS, 3))
 
     def reset(self, qpos, qvel):
         mujoco.mj_resetData(self.m, self.d)
