@@ -3,9 +3,15 @@
 Reads the scored falls that ``bench/inverse_recovery.py --tables-dir DIR`` writes (one
 ``<case>.parquet`` and ``<case>.json`` per case) and recomputes, on exactly those falls, the
 mode probabilities of the likelihood rule (fallsweep.inverse.posterior) with the temperature
-tau chosen for an effective sample size of 10 (the default, ESS_TARGET), 5 or 3, and at
-tau = 2 and tau = 1 (the declared uncertainties).  Printed per case, then per rule: the cases
-whose true mode ranks first and the Brier score of the mode probabilities.
+one tau across all modes chosen for an effective sample size of 10 (the rule before
+decision P8, ESS_TARGET), 5 or 3, and at tau = 2 and tau = 1 (the declared uncertainties),
+and the shares of the posterior table that ``likelihood_posterior`` gives by default (P8:
+tau = 1 between the modes, tempered within each).  Printed per case, then per rule: the cases
+whose true mode ranks first and the Brier score of the mode probabilities; then, for the
+earlier rule (one tau for an ESS of 10) and the default, the 90 % intervals given the true
+mode (fallsweep.inverse.posterior.credible_intervals) that contain the truth, and their
+median width as a share of the prior (initial conditions; the nuisance parameters' truths are
+the stated subject, friction 0.5 and stiffness scale 1, as bench/inverse_recovery.py takes them).
 
     python bench/mode_temperature.py DIR
 """
@@ -22,9 +28,11 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fallsweep.inverse.posterior import effective_size, likelihood_posterior, usable_rows  # noqa: E402
+from fallsweep.inverse.posterior import (credible_intervals, effective_size,  # noqa: E402
+                                         likelihood_posterior, usable_rows)
+from inverse_recovery import ACTIVE, PRIOR, SUBJECT  # noqa: E402
 
-RULES = ("ess10", "ess5", "ess3", "tau2", "tau1")
+RULES = ("ess10", "ess5", "ess3", "tau2", "tau1", "default")
 
 
 def shares(table: pd.DataFrame, levels, rule: str):
@@ -32,8 +40,12 @@ def shares(table: pd.DataFrame, levels, rule: str):
     ok = usable_rows(table)
     d = table["disc.total"].to_numpy(float)
     lw = table["search.log_weight"].to_numpy(float)
+    if rule == "default":
+        post, info = likelihood_posterior(table, lw)
+        w, lab = post["search.weight"].to_numpy(float), post["param.mode"].astype(str).to_numpy()
+        return info["tau"], {m: float(w[lab == m].sum()) for m in levels}, info["mode_ess"]
     if rule.startswith("ess"):
-        tau = likelihood_posterior(table, lw, ess_target=float(rule[3:]))[1]["tau"]
+        tau = likelihood_posterior(table, lw, ess_target=float(rule[3:]), mode_tau=None)[1]["tau"]
     else:
         tau = float(rule[3:])
     lo = np.where(ok, lw - (d - d[ok].min()) / (2.0 * tau), -np.inf)
@@ -43,13 +55,39 @@ def shares(table: pd.DataFrame, levels, rule: str):
     return tau, {m: float(w[lab == m].sum()) for m in levels}, effective_size(lo)
 
 
+def coverage(table: pd.DataFrame, row: dict, mode: str, mode_tau):
+    """[(parameter, inside, width share or NaN)] of the 90 % intervals given ``mode``."""
+    post, _ = likelihood_posterior(table, table["search.log_weight"].to_numpy(float),
+                                   mode_tau=mode_tau)
+    nuis = {"stature_m": row.get("stature_m", SUBJECT["stature_m"]),
+            "mass_kg": row.get("mass_kg", SUBJECT["mass_kg"]),
+            "friction": 0.5, "ground_stiffness_scale": 1.0}
+    names = [p for p in (*ACTIVE[mode], *nuis) if f"param.{p}" in post.columns]
+    ranges = {p: tuple(PRIOR[p]["range"]) for p in names if p in PRIOR}
+    iv = credible_intervals(post, names, [mode], ranges).set_index(["parameter", "given_mode"])
+    out = []
+    for p in names:
+        r = iv.loc[(p, mode)]
+        if np.isfinite(r["q05"]):
+            true = row.get(p, nuis.get(p))
+            out.append((p, bool(r["q05"] <= true <= r["q95"]), float(r["width_share"])))
+    return out
+
+
 def main():
     levels = ("walk_off", "push", "jump")
     score = {r: [0, 0.0, 0] for r in RULES}
+    cov = {"ess10": [], "default": []}
     for f in sorted(glob.glob(str(Path(sys.argv[1]) / "*.parquet"))):
         case = Path(f).stem
-        truth = (json.loads(Path(f).with_suffix(".json").read_text())["truth"] or {}).get("mode")
+        row = json.loads(Path(f).with_suffix(".json").read_text())["truth"] or {}
+        truth = row.get("mode")
         table = pd.read_parquet(f)
+        for r, mt in (("ess10", None), ("default", 1.0)):
+            if truth in levels:
+                c = coverage(table, row, truth, mt)
+                cov[r] += c
+                print(f"  intervals {r}: " + " ".join(f"{p}{'+' if i else '-'}" for p, i, _ in c))
         print(case, "truth", truth)
         for r in RULES:
             tau, p, ess = shares(table, levels, r)
@@ -63,6 +101,13 @@ def main():
     for r, (first, brier, n) in score.items():
         if n:
             print(f"{r:6s} true mode first {first} of {n}, Brier {brier / n:.3f}")
+    for r, c in cov.items():
+        if c:
+            ic = [x for x in c if x[0] in PRIOR]
+            print(f"intervals {r}: truth inside {sum(x[1] for x in c)} of {len(c)} "
+                  f"({np.mean([x[1] for x in c]):.1%}); initial conditions "
+                  f"{sum(x[1] for x in ic)} of {len(ic)}, median width "
+                  f"{np.median([x[2] for x in ic]):.1%} of the prior")
 
 
 if __name__ == "__main__":

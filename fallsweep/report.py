@@ -812,13 +812,24 @@ def _method_section(R, obs) -> str:
            "declared uncertainties, exp(-D / 2 tau), times prior / proposal density (the "
            "deterministic mixture over all rounds and mode strata, as in AMIS, Cornuet et al. "
            "2012), so the refinement of step 2 does not bias the posterior toward where it "
-           f"searched (fallsweep/inverse/posterior.py).  tau = {_fmt(acc.get('tau'))}: 1 is the "
-           "posterior of the declared uncertainties; a larger tau, chosen only to give the "
-           f"weights an effective sample size of {_fmt(acc.get('ess_target'))}, widens every "
-           f"declared sd by sqrt(tau) = {_fmt(acc.get('sd_scale'))}.  The mode probability is "
-           "the weight of the mode; its evidence and Bayes factor are in Section 4; the "
-           "credible intervals are weighted quantiles.  It expresses the ambiguity the "
-           "evidence leaves, not the model's error (Section 2).")
+           f"searched (fallsweep/inverse/posterior.py).  tau = 1 is the posterior of the "
+           "declared uncertainties; "
+           + (f"the mode probabilities are the modes' shares of the weight at tau = "
+              f"{_fmt(acc.get('mode_tau'))} (effective sample size "
+              f"{_fmt(acc.get('mode_ess'))}), and within each mode the weights are tempered "
+              "to the mode's own tau ("
+              + ", ".join(f"{k} {_fmt(v)}" for k, v in (acc.get("tau_by_mode") or {}).items())
+              + f"), the smallest that gives them an effective sample size of "
+              f"{_fmt(acc.get('ess_target'))}: a tau above 1 widens every declared sd by "
+              "sqrt(tau) in the mode's credible intervals only, and never moves weight from "
+              "one mode to another.  "
+              if acc.get("mode_tau") else
+              f"tau = {_fmt(acc.get('tau'))}, chosen only to give the weights an effective "
+              f"sample size of {_fmt(acc.get('ess_target'))}, widens every declared sd by "
+              f"sqrt(tau) = {_fmt(acc.get('sd_scale'))}.  ")
+           + "The mode probability is the weight of the mode; its evidence and Bayes factor "
+           "are in Section 4; the credible intervals are weighted quantiles.  It expresses "
+           "the ambiguity the evidence leaves, not the model's error (Section 2).")
         if acc.get("rule") == "likelihood" else
         _p("3. Posterior.  Approximate Bayesian computation by rejection (Pritchard et al. "
            "1999; threshold as a quantile of the simulated distances, Beaumont et al. 2002): "
@@ -836,7 +847,10 @@ def _method_section(R, obs) -> str:
              ("batch size", inv.get("batch_size")), ("elite fraction", inv.get("elite_fraction")),
              ("search seed", inv.get("seed")), ("facing unknown", inv.get("unknown_facing")),
              ("posterior rule", acc.get("rule")),
-             *((("tau", acc.get("tau")), ("sd scale sqrt(tau)", acc.get("sd_scale")))
+             *((("tau (of the most probable mode)", acc.get("tau")),
+                ("sd scale sqrt(tau)", acc.get("sd_scale")),
+                ("tau of the mode probabilities", acc.get("mode_tau")),
+                ("effective sample size at that tau", acc.get("mode_ess")))
                if acc.get("rule") == "likelihood" else (("eps", acc.get("eps")),)),
              ("accepted falls", acc.get("n_accepted")),
              ("effective sample size of the weighted falls", acc.get("ess")),
@@ -859,6 +873,8 @@ def _mode_levels(R) -> list:
 def _modes_section(R, obs) -> tuple[str, dict]:
     acc = R.record["inverse"].get("accept", {})
     ess = float(acc.get("ess") or 0.0)
+    # the mode probabilities' own sample size: at their temperature (decision P8)
+    ess_p = float(acc.get("mode_ess") or ess) if acc.get("mode_tau") else ess
     n_acc = int(acc.get("n_accepted") or 0)
     parts = []
     levels = _mode_levels(R)
@@ -875,7 +891,7 @@ def _modes_section(R, obs) -> tuple[str, dict]:
             wm = w[lab == lev]
             ess_m = float(wm.sum() ** 2 / np.sum(wm ** 2)) if n_m else 0.0
             pc = min(max(round(p, 12), 0.0), 1.0) if math.isfinite(p) else p
-            se = math.sqrt(pc * (1 - pc) / ess) if ess > 0 and math.isfinite(pc) else None
+            se = math.sqrt(pc * (1 - pc) / ess_p) if ess_p > 0 and math.isfinite(pc) else None
             rows.append((lev, _num(1.0 / len(levels)), _num(p, 3, f"{p:.3f}"),
                          _num(lo, 3, f"{lo:.3f}"), _num(hi, 3, f"{hi:.3f}"),
                          _num(se, 2) if se is not None else "\u2014", n_m, _num(ess_m)))
@@ -884,8 +900,13 @@ def _modes_section(R, obs) -> tuple[str, dict]:
                     "bootstrap 5 %", "bootstrap 95 %", "sd from ESS, sqrt(p(1-p)/ESS)",
                     "accepted falls of the mode", "ESS within the mode"), rows,
                    id_="mode-table"),
-            _p(f"Posterior probability: the importance weight of the mode among the {n_acc} "
-               f"accepted falls (effective sample size {_fmt(ess)}).  Uncertainty: "
+            _p((f"Posterior probability: the mode's share of the weight at tau = "
+                f"{_fmt(acc.get('mode_tau'))}, the declared uncertainties, over all usable "
+                f"falls (effective sample size {_fmt(ess_p)}; {n_acc} falls carry weight in "
+                f"the posterior, effective sample size {_fmt(ess)}, Section 3).  "
+                if acc.get("mode_tau") else
+                f"Posterior probability: the importance weight of the mode among the {n_acc} "
+                f"accepted falls (effective sample size {_fmt(ess)}).  ") + "Uncertainty: "
                f"{BOOTSTRAP_RESAMPLES} bootstrap resamples (seed {BOOTSTRAP_SEED}) of the usable "
                "simulated falls, the run's acceptance rule and weights applied to each; the "
                "5-95 % range is the Monte Carlo error of the estimate given these simulated "

@@ -360,16 +360,32 @@ def test_cem_on_a_synthetic_model_recovers_the_condition(fake_engine):
     w = np.exp(res.all["search.log_weight"])
     assert (w <= BUDGET / BATCH + 1e-9).all() and (w > 0).all()
     assert res.posterior["search.weight"].sum() == pytest.approx(1.0)
-    # the likelihood rule: weight = importance weight x exp(-D / 2 tau), tau >= 1 raised only
-    # to reach the effective sample size
+    # the likelihood rule: within each mode, weight = importance weight x exp(-D / 2 tau_m),
+    # tau_m >= 1 raised only to reach the effective sample size within the mode; between the
+    # modes, the shares at the declared uncertainties (tau = 1, decision P8)
     acc = inv["accept"]
-    assert acc["rule"] == "likelihood" and acc["tau"] >= 1.0
+    assert acc["rule"] == "likelihood" and acc["mode_tau"] == 1.0
+    top = max(res.mode_probabilities, key=res.mode_probabilities.get)
+    assert acc["tau"] == acc["tau_by_mode"][top] and min(acc["tau_by_mode"].values()) >= 1.0
     post = res.posterior.merge(res.all[["sample_id", "search.log_weight"]], on="sample_id")
-    logw = np.log(post["search.weight"]) - post["search.log_weight_y"] \
-        + post["disc.total"] / (2 * acc["tau"])
-    np.testing.assert_allclose(logw - logw.iloc[0], 0.0, atol=1e-6)
-    assert acc["ess"] == pytest.approx(min(S.ESS_TARGET, 0.1 * BUDGET), rel=0.02) \
-        if acc["tau"] > 1 else acc["ess"] >= min(S.ESS_TARGET, 0.1 * BUDGET) - 1e-9
+    for m, tau_m in acc["tau_by_mode"].items():
+        pm = post[post["param.mode"] == m]
+        logw = np.log(pm["search.weight"]) - pm["search.log_weight_y"] \
+            + pm["disc.total"] / (2 * tau_m)
+        np.testing.assert_allclose(logw - logw.iloc[0], 0.0, atol=1e-6)
+        w = pm["search.weight"].to_numpy()
+        n_m = int((res.all["param.mode"] == m).sum())
+        ess_m = w.sum() ** 2 / np.sum(w ** 2)
+        target = min(S.ESS_TARGET, 0.1 * n_m)
+        assert ess_m == pytest.approx(target, rel=0.02) if tau_m > 1 else ess_m >= target - 1e-6
+    # the mode shares of the posterior table are the mode probabilities, and both are the
+    # shares of importance weight x exp(-D / 2) over all usable falls
+    a = res.all[~res.all["search.flagged"] & np.isfinite(res.all["disc.total"])]
+    lo = a["search.log_weight"] - (a["disc.total"] - a["disc.total"].min()) / 2.0
+    w1 = np.exp(lo - lo.max())
+    for m, p in res.mode_probabilities.items():
+        assert post.loc[post["param.mode"] == m, "search.weight"].sum() == pytest.approx(p, abs=1e-9)
+        assert p == pytest.approx(w1[a["param.mode"] == m].sum() / w1.sum(), abs=1e-9)
     assert len(res.ranked) == 10 and res.ranked["disc.total"].is_monotonic_increasing
     # stratified refinement: after round 1 every mode gets half of each round
     assert inv["stratified"]
@@ -390,13 +406,13 @@ def test_prior_sampling_methods_have_equal_weights_and_grid_fits_the_budget(fake
         w = res.posterior["search.weight"].to_numpy()
         np.testing.assert_allclose(w, 1.0 / len(w))
         assert len(res.posterior) == max(S.MIN_ACCEPTED, math.ceil(0.2 * 64))
-        # the likelihood rule on the prior: weights exp(-D / 2 tau) alone
+        # the likelihood rule on the prior: within a mode, weights exp(-D / 2 tau_m) alone
         res = S.inverse_search(obs, SCENE, budget=64, method=method, seed=2, batch_size=BATCH)
-        tau = res.record["inverse"]["accept"]["tau"]
-        post = res.posterior
-        np.testing.assert_allclose(post["search.weight"] / post["search.weight"].iloc[0],
-                                   np.exp(-(post["disc.total"] - post["disc.total"].iloc[0])
-                                          / (2 * tau)), rtol=1e-9)
+        for m, tau in res.record["inverse"]["accept"]["tau_by_mode"].items():
+            post = res.posterior[res.posterior["param.mode"] == m]
+            np.testing.assert_allclose(post["search.weight"] / post["search.weight"].iloc[0],
+                                       np.exp(-(post["disc.total"] - post["disc.total"].iloc[0])
+                                              / (2 * tau)), rtol=1e-9)
     with pytest.raises(ValueError, match=r"^budget: 64 falls cannot hold a grid .*nuisance = "
                                          r"false grids the prior as written\)$"):
         S.inverse_search(obs, SCENE, budget=64, method="grid", batch_size=BATCH)

@@ -198,8 +198,12 @@ def test_mode_probabilities_match_the_tables(page, case_dir):
     boot = R.mode_bootstrap(all_, rec, list(probs), resamples=20)
     for m, p in probs.items():
         assert boot[m][0] == pytest.approx(p, abs=1e-12)
-    ess = rec["inverse"]["accept"]["ess"]
-    assert f"effective sample size {R._fmt(ess)}" in text
+    acc = rec["inverse"]["accept"]
+    assert f"effective sample size {R._fmt(acc['ess'])}" in text
+    # the mode probabilities are taken at the declared uncertainties (decision P8)
+    assert acc["mode_tau"] == 1.0
+    assert f"weight at tau = {R._fmt(acc['mode_tau'])}" in text
+    assert f"effective sample size {R._fmt(acc['mode_ess'])}" in text
 
 
 def test_intervals_and_ranked_numbers_match_the_tables(page, case_dir):

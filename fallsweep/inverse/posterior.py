@@ -28,8 +28,23 @@ raised, the smallest value (bisection on log tau) at which the effective sample 
 Doucet & Jasra 2012).  tau > 1 is the posterior with every
 declared sd widened by sqrt(tau): wider, never narrower, intervals, and the record says so.
 
+Between the fall modes, no tempering (MODE_TAU = 1, decision P8 in docs/decisions.md).
+Tempering divides the contrast in fit between the modes by tau but leaves each mode's prior
+volume as it is, so tempered mode probabilities lean towards the mode whose prior is
+broadest, against the evidence (measured: bench/RESULTS.md "Mode probabilities at other
+temperatures").  The posterior is therefore built as the mixture::
+
+    p(theta | obs) = sum_m P(m | obs) p_tau_m(theta | m, obs)
+
+with P(m | obs) the share of mode m in sum omega at tau = 1 (the declared uncertainties) and
+p_tau_m the mode's own falls tempered to their own tau_m (the rule above within the mode):
+the mode probabilities follow the evidence, the intervals within each mode rest on at least
+ESS_TARGET falls' worth of weight, and the posterior table's mode shares equal the mode
+probabilities.  The price: the probabilities may rest on few falls (the ESS at tau = 1 is
+recorded as ``mode_ess``), which their bootstrap band below carries.
+
 Evidence per mode (:func:`mode_evidence`): with N the falls simulated, the marginal
-likelihood of mode m at temperature tau is estimated by::
+likelihood of mode m at temperature tau (MODE_TAU) is estimated by::
 
     Z_m = (1 / (N P(m))) sum_{i in m} w_i exp(-D_i / (2 tau))
 
@@ -85,7 +100,8 @@ from fallsweep.space import active_mask
 __all__ = ["rank_candidates", "abc_posterior", "likelihood_posterior", "mode_evidence",
            "fit_check", "null_quantile", "null_draws", "rule_shares", "mode_bootstrap", "credible_intervals", "weighted_quantiles",
            "usable_rows", "effective_size", "FLAGGED_STATUS", "MIN_ACCEPTED", "QUANTILES",
-           "ESS_TARGET", "ESS_FRACTION", "FIT_ALPHA", "TAU_MAX", "POSTERIOR_RULES"]
+           "ESS_TARGET", "ESS_FRACTION", "FIT_ALPHA", "TAU_MAX", "MODE_TAU",
+           "POSTERIOR_RULES"]
 
 #: fewest accepted falls of the quantile rule
 MIN_ACCEPTED = 10
@@ -98,6 +114,11 @@ QUANTILES = (0.05, 0.5, 0.95)
 #: 10-20 (0.41 against 0.52 untempered and 0.42 at 30) and the 90 % intervals covered 97 %
 ESS_TARGET = 10.0
 ESS_FRACTION = 0.1
+#: temperature of the mode probabilities and of each mode's evidence: 1, the declared
+#: uncertainties (decision P8, docs/decisions.md: the tempering that reaches ESS_TARGET
+#: divides the fits' contrast between modes but not the modes' prior volumes, and so leans
+#: towards the broader mode; bench/RESULTS.md "Mode probabilities at other temperatures")
+MODE_TAU = 1.0
 #: largest temperature of the likelihood posterior (every sd widened at most 10x)
 TAU_MAX = 100.0
 #: level of the goodness-of-fit check: P(D > threshold | the scene's own fall) = FIT_ALPHA
@@ -205,53 +226,95 @@ def effective_size(log_w) -> float:
     return float(np.exp(2 * logsumexp(lw) - logsumexp(2 * lw)))
 
 
+def _tempered(lw: np.ndarray, d: np.ndarray, ess_target: float) -> float:
+    """The smallest tau >= 1 (bisection on log tau, at most TAU_MAX) at which the weights
+    lw - D / 2 tau of one group of usable falls reach the effective sample size
+    min(ess_target, ESS_FRACTION of the falls (at least 1), the ESS at tau = infinity)."""
+    d0 = d - d.min()
+
+    def ess(tau):
+        return effective_size(lw - d0 / (2.0 * tau))
+
+    target = min(float(ess_target), max(1.0, ESS_FRACTION * len(d)), ess(np.inf) * (1 - 1e-9))
+    if ess(1.0) >= target:
+        return 1.0
+    lo, hi = 0.0, math.log(TAU_MAX)
+    if ess(TAU_MAX) < target:
+        lo = hi
+    for _ in range(40):
+        if hi - lo < 1e-3:
+            break
+        mid = 0.5 * (lo + hi)
+        if ess(math.exp(mid)) >= target:
+            hi = mid
+        else:
+            lo = mid
+    return math.exp(hi)
+
+
 def likelihood_posterior(table: pd.DataFrame, log_weights=None, *,
-                         ess_target: float = ESS_TARGET) -> tuple[pd.DataFrame, dict]:
+                         ess_target: float = ESS_TARGET,
+                         mode_tau: float | None = MODE_TAU) -> tuple[pd.DataFrame, dict]:
     """(weighted falls, info): the likelihood rule of the module docstring over the unflagged
-    rows of ``table``.  The posterior table holds the usable falls whose weight is not
-    negligible, with normalised ``search.weight`` and ``search.log_lik`` (-D / 2 tau), sorted
-    by ``disc.total``; info = {"tau", "ess", "ess_target", "n_usable", "log_omega"} with
-    ``log_omega`` (n,) the unnormalised log weight of every row of ``table`` (-inf where
-    flagged)."""
+    rows of ``table``.
+
+    With ``mode_tau`` (default MODE_TAU = 1) and a ``param.mode`` column, each mode's
+    probability is its share of the weights at temperature ``mode_tau``, and within each mode
+    the weights are tempered to the mode's own tau (ESS ``ess_target`` within the mode): the
+    posterior table's weights are P(m | obs) x the tempered weight within m, so its mode shares
+    are the mode probabilities.  ``mode_tau=None`` tempers all falls together (one tau, the
+    rule before 2026-12-17, decision P8).
+
+    The posterior table holds the usable falls whose weight is not negligible, with
+    normalised ``search.weight`` and ``search.log_lik`` (-D / 2 tau of the fall's mode),
+    sorted by ``disc.total``.  info: ``tau`` (the tau of the most probable mode; all falls'
+    when ``mode_tau`` is None), ``tau_by_mode`` {mode: tau}, ``mode_tau``, ``ess`` (of the
+    posterior weights), ``mode_ess`` (of the weights at ``mode_tau``), ``ess_target``,
+    ``n_usable``, and ``log_omega`` (n,) the unnormalised log weights at ``mode_tau`` of every
+    row of ``table`` (-inf where flagged; at the common tau when ``mode_tau`` is None), from
+    which the evidence of each mode is computed (:func:`mode_evidence`)."""
     ok = usable_rows(table)
     d = table["disc.total"].to_numpy(float)
     lw = np.zeros(len(table)) if log_weights is None else np.asarray(log_weights, float)
     n_ok = int(ok.sum())
-    info = {"tau": float("nan"), "ess": 0.0, "ess_target": float(ess_target), "n_usable": n_ok,
+    info = {"tau": float("nan"), "tau_by_mode": {}, "mode_tau": mode_tau, "ess": 0.0,
+            "mode_ess": 0.0, "ess_target": float(ess_target), "n_usable": n_ok,
             "log_omega": np.full(len(table), -np.inf)}
     if n_ok == 0:
         return table.iloc[:0].assign(**{"search.weight": [], "search.log_lik": []}), info
     d_min = float(d[ok].min())
-
-    def log_omega(tau):
-        out = np.full(len(table), -np.inf)
-        out[ok] = lw[ok] - (d[ok] - d_min) / (2.0 * tau)
-        return out
-
-    target = min(float(ess_target), max(1.0, ESS_FRACTION * n_ok),
-                 effective_size(log_omega(np.inf)) * (1 - 1e-9))
-    tau = 1.0
-    if effective_size(log_omega(1.0)) < target:
-        lo, hi = 0.0, math.log(TAU_MAX)
-        if effective_size(log_omega(TAU_MAX)) < target:
-            lo = hi
-        for _ in range(40):                       # bisection on log tau
-            if hi - lo < 1e-3:
-                break
-            mid = 0.5 * (lo + hi)
-            if effective_size(log_omega(math.exp(mid))) >= target:
-                hi = mid
-            else:
-                lo = mid
-        tau = math.exp(hi)
-    lo_w = log_omega(tau)
-    w = np.exp(lo_w - lo_w[ok].max())
+    by_mode = mode_tau is not None and "param.mode" in table.columns
+    labels = (table["param.mode"].astype(str).to_numpy() if by_mode
+              else np.full(len(table), "any", dtype=object))
+    groups = list(dict.fromkeys(labels[ok]))
+    # between the groups: the shares at mode_tau (one group: the whole weight)
+    lo_modes = np.full(len(table), -np.inf)
+    lo_modes[ok] = lw[ok] - (d[ok] - d_min) / (2.0 * (mode_tau or 1.0))
+    total = logsumexp(lo_modes[ok])
+    log_w = np.full(len(table), -np.inf)
+    tau_of = np.ones(len(table))
+    tau_by = {}
+    for g in groups:
+        sel = ok & (labels == g)
+        tau_g = _tempered(lw[sel], d[sel], ess_target)
+        lo_g = lw[sel] - (d[sel] - d[sel].min()) / (2.0 * tau_g)
+        share = logsumexp(lo_modes[sel]) - total if by_mode else 0.0
+        log_w[sel] = lo_g - logsumexp(lo_g) + share
+        tau_of[sel] = tau_g
+        tau_by[str(g)] = float(tau_g)
+    w = np.exp(log_w - log_w[ok].max())
     keep = ok & (w >= _NEGLIGIBLE)
     post = table[keep].copy()
     post["search.weight"] = w[keep] / w[keep].sum()
-    post["search.log_lik"] = -d[keep] / (2.0 * tau)
+    post["search.log_lik"] = -d[keep] / (2.0 * tau_of[keep])
     post = post.sort_values(["disc.total", "sample_id"], kind="stable").reset_index(drop=True)
-    info.update(tau=float(tau), ess=effective_size(lo_w), log_omega=lo_w)
+    top = max(groups, key=lambda g: logsumexp(log_w[ok & (labels == g)]))
+    if not by_mode:                       # one tau for all: omega = w exp(-(D - D_min) / 2 tau)
+        lo_modes = np.full(len(table), -np.inf)
+        lo_modes[ok] = lw[ok] - (d[ok] - d_min) / (2.0 * tau_by["any"])
+    info.update(tau=float(tau_by[str(top)]), tau_by_mode=tau_by if by_mode else {},
+                ess=effective_size(log_w), mode_ess=effective_size(lo_modes),
+                log_omega=lo_modes)
     return post, info
 
 
@@ -268,14 +331,16 @@ def _strength(two_ln_b: float) -> str:
 def rule_shares(d, lw, labels, levels, accept: Mapping) -> dict:
     """{level: posterior share} of the usable falls (discrepancies ``d``, log importance
     weights ``lw``, mode ``labels``) under the recorded rule ``accept`` (the record's
-    ``inverse.accept``): ``likelihood`` with its ``tau`` (weights lw - (d - min d) / 2 tau), or
+    ``inverse.accept``): ``likelihood`` at its ``mode_tau`` (weights lw - (d - min d) / 2
+    tau; ``tau`` in records without ``mode_tau``), or
     the ABC rule (threshold ``eps``, or the ``accept_fraction`` quantile with
     ``min_accepted``), recomputed on exactly these falls."""
     d, lw, labels = np.asarray(d, float), np.asarray(lw, float), np.asarray(labels)
     if len(d) == 0:
         return {lev: float("nan") for lev in levels}
     if accept.get("rule") == "likelihood":
-        tau = float(accept.get("tau") or 1.0)
+        # the mode probabilities' temperature (records before decision P8: the common tau)
+        tau = float(accept.get("mode_tau") or accept.get("tau") or 1.0)
         lo = lw - (d - d.min()) / (2.0 * tau)
         w = np.exp(lo - lo.max())
     else:
@@ -298,7 +363,7 @@ def mode_bootstrap(table: pd.DataFrame, accept: Mapping, levels,
     """{mode: (point estimate, 5 % and 95 % bootstrap quantiles)} of the mode probabilities:
     the usable falls of ``table`` (``disc.total``, ``search.log_weight``, ``param.mode``)
     resampled with replacement (Efron & Tibshirani 1993) and the recorded rule ``accept``
-    (:func:`rule_shares`; the likelihood's tau held) applied to each resample.  The Monte
+    (:func:`rule_shares`; the likelihood's mode temperature held) applied to each resample.  The Monte
     Carlo error of the estimate given the simulated falls (the proposals held fixed), not the
     model's error."""
     ok = usable_rows(table)

@@ -562,7 +562,8 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     if mode_m is not None and o["posterior"] == "likelihood" and len(post):
         prior_m = {str(lev): float(np.exp(mode_m.prior_logpdf([lev])[0]))
                    for lev in mode_m.levels}
-        evidence = mode_evidence(table, info["log_omega"], prior_m, tau).to_dict("records")
+        evidence = mode_evidence(table, info["log_omega"], prior_m,
+                                 info["mode_tau"] or tau).to_dict("records")
     fit = fit_check(table, obs)
     if not fit["explained"]:
         warnings.warn(fit["message"], FitWarning, stacklevel=2)
@@ -583,7 +584,9 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
             "unknown_facing": bool(unknown_facing), "elite_fraction": elite_fraction,
             "posterior": o["posterior"],
             "accept": {**({"rule": "likelihood", "tau": tau, "ess_target": o["ess_target"],
-                           "sd_scale": math.sqrt(tau) if math.isfinite(tau) else None}
+                           "sd_scale": math.sqrt(tau) if math.isfinite(tau) else None,
+                           "mode_tau": info["mode_tau"], "tau_by_mode": info["tau_by_mode"],
+                           "mode_ess": info["mode_ess"]}
                           if o["posterior"] == "likelihood" else
                           {"rule": "threshold" if accept_threshold is not None else "quantile",
                            "accept_fraction": accept_fraction, "min_accepted": MIN_ACCEPTED,
