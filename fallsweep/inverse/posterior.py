@@ -107,11 +107,13 @@ __all__ = ["rank_candidates", "abc_posterior", "likelihood_posterior", "mode_evi
 MIN_ACCEPTED = 10
 #: quantiles of the credible intervals (columns q05, q50, q95)
 QUANTILES = (0.05, 0.5, 0.95)
-#: effective sample size the likelihood posterior is tempered to reach (a 5-95 % interval
-#: drawn from at least 10 falls' worth of weight), never more than ESS_FRACTION of the usable
-#: falls (a small budget is not flattened into its prior).  On the recovery benchmark
-#: (bench/RESULTS.md, 512-fall CPU budget) the mode probabilities' Brier score was best at
-#: 10-20 (0.41 against 0.52 untempered and 0.42 at 30) and the 90 % intervals covered 97 %
+#: effective sample size the likelihood posterior is tempered to reach within each mode (a
+#: 5-95 % interval drawn from at least 10 falls' worth of weight), never more than
+#: ESS_FRACTION of the mode's usable falls (a small budget is not flattened into its prior).
+#: Chosen on an earlier engine's recovery benchmark, where it also tempered the mode
+#: probabilities (bench/RESULTS.md "Inverse recovery": Brier 0.41 against 0.52 untempered);
+#: on the current one that tempering across modes misled (decision P8), and it now sets the
+#: intervals within a mode only
 ESS_TARGET = 10.0
 ESS_FRACTION = 0.1
 #: temperature of the mode probabilities and of each mode's evidence: 1, the declared
