@@ -144,7 +144,9 @@ def _cmd_inverse(args) -> int:
     print(("fit: " if fit["explained"] else "WARNING: ") + fit["message"])
     t = res.record["timing"]
     acc = inv["accept"]
-    rule = (f"likelihood posterior, ESS {acc['ess']:.0f}, sd x {acc['sd_scale']:.2f}"
+    modes = (f", mode probabilities at tau {acc['mode_tau']:g} (ESS {acc['mode_ess']:.1f})"
+             if acc.get("mode_tau") and acc.get("tau_by_mode") else "")
+    rule = (f"likelihood posterior, ESS {acc['ess']:.0f}, sd x {acc['sd_scale']:.2f}{modes}"
             if acc["rule"] == "likelihood" else
             f"{acc['n_accepted']} accepted (eps {acc['eps']:.3g})")
     print(f"{inv['n_simulated']} falls ({inv['method']}, flagged {inv['flagged']}), {rule}, "

@@ -464,7 +464,9 @@ def test_save_and_cli(tmp_path, fake_engine, capsys):
     summary = json.loads((out / "inverse.json").read_text())
     assert set(summary["mode_probabilities"]) == {"walk_off", "push"}
     assert summary["record"]["timing"]["wall_s"] > 0
-    assert "mode probabilities" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "mode probabilities" in printed
+    assert "mode probabilities at tau 1 (ESS " in printed       # decision P8
     # bad options fail with one line
     assert main(["inverse", str(case), "--budget", "0", "--quiet"]) == 2
     assert capsys.readouterr().err.strip().startswith("fallsweep: error: --budget: ")
