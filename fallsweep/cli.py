@@ -100,8 +100,9 @@ def _cmd_inverse(args) -> int:
 
     import pandas as pd
 
-    from fallsweep.inverse.search import (FitWarning, check_destination, check_options,
-                                          inverse_search, load_case, search_config)
+    from fallsweep.inverse.search import (FitWarning, RankingWarning, check_destination,
+                                          check_options, inverse_search, load_case,
+                                          search_config)
 
     case = load_case(args.case)
     sets = _overrides(args)
@@ -122,6 +123,7 @@ def _cmd_inverse(args) -> int:
                       case.observation, overwrite=args.overwrite)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FitWarning)       # printed below, with the table
+        warnings.simplefilter("ignore", RankingWarning)
         res = inverse_search(case.observation, case.config, progress=not args.quiet,
                              devices=args.devices, ray_address=args.ray, **opts)
     out = res.save(out, overwrite=args.overwrite)
@@ -132,8 +134,11 @@ def _cmd_inverse(args) -> int:
     with pd.option_context("display.width", 160, "display.max_columns", 20):
         print(res.ranked[show].head(5).to_string(index=False))
         if res.mode_probabilities:
-            print("mode probabilities: " + ", ".join(
-                f"{k} {v:.2f}" for k, v in res.mode_probabilities.items()))
+            band = {e["mode"]: (e["posterior_q05"], e["posterior_q95"])
+                    for e in res.record["inverse"].get("evidence") or []}
+            print("mode probabilities (bootstrap 5-95 %): " + ", ".join(
+                f"{k} {v:.2f}" + (f" ({band[k][0]:.2f}-{band[k][1]:.2f})" if k in band else "")
+                for k, v in res.mode_probabilities.items()))
         ev = res.evidence
         if len(ev):
             print(ev[["mode", "prior", "posterior", "two_ln_bf", "strength", "ess",
@@ -142,6 +147,8 @@ def _cmd_inverse(args) -> int:
         print(iv[["parameter", "mean", "q05", "q50", "q95", "n", "ess"]].to_string(index=False))
     fit = res.fit
     print(("fit: " if fit["explained"] else "WARNING: ") + fit["message"])
+    if res.ranking and fit["explained"]:
+        print(("modes: " if res.ranking["settled"] else "WARNING: ") + res.ranking["message"])
     t = res.record["timing"]
     acc = inv["accept"]
     modes = (f", mode probabilities at tau {acc['mode_tau']:g} (ESS {acc['mode_ess']:.1f})"
@@ -187,9 +194,11 @@ def _cmd_report(args) -> int:
 
 def _one_line_warning(show):
     """showwarning that prints fallsweep's own warnings (ResultsWarning, ModeWarning,
-    FitWarning) as one line, ``fallsweep: warning: ...``; others as ``show`` does."""
+    FitWarning, RankingWarning) as one line, ``fallsweep: warning: ...``; others as ``show``
+    does."""
     def one_line(message, category, filename, lineno, file=None, line=None):
-        if category.__name__ in ("ResultsWarning", "ModeWarning", "FitWarning"):
+        if category.__name__ in ("ResultsWarning", "ModeWarning", "FitWarning",
+                                 "RankingWarning"):
             print(f"fallsweep: warning: {message}", file=sys.stderr)
         else:
             show(message, category, filename, lineno, file, line)

@@ -913,6 +913,10 @@ def _modes_section(R, obs) -> tuple[str, dict]:
                "falls (the CEM proposals held fixed).  It does not contain the model's error "
                "(Section 2) nor the influence of the prior: with another prior the "
                "probabilities change.")]
+        ranking = R.record["inverse"].get("ranking") or {}
+        if ranking:       # fallsweep.inverse.posterior.ranking_check
+            parts.append(_p(("Ranking: " if ranking["settled"] else "Warning: ")
+                            + ranking["message"] + "."))
         ev = R.record["inverse"].get("evidence") or []
         if ev:
             parts += [

@@ -467,6 +467,9 @@ def test_save_and_cli(tmp_path, fake_engine, capsys):
     printed = capsys.readouterr().out
     assert "mode probabilities" in printed
     assert "mode probabilities at tau 1 (ESS " in printed       # decision P8
+    assert ("modes: the mode ranking holds" in printed
+            or "WARNING: the mode ranking is not settled" in printed)
+    assert summary["record"]["inverse"]["ranking"]["top"] in {"walk_off", "push"}
     # bad options fail with one line
     assert main(["inverse", str(case), "--budget", "0", "--quiet"]) == 2
     assert capsys.readouterr().err.strip().startswith("fallsweep: error: --budget: ")
@@ -532,6 +535,57 @@ def test_search_recovers_a_known_condition(truths, i, mode, search_seed):
 # --------------------------------------------------------------------------------------------
 # The posterior's answer: mode evidence, the fit check, one definition of the modes
 # --------------------------------------------------------------------------------------------
+
+def _scored(d_by_mode: dict) -> pd.DataFrame:
+    """A scored table: {mode: discrepancies}, every fall usable, equal importance weights."""
+    d = np.concatenate([np.asarray(v, float) for v in d_by_mode.values()])
+    modes = [m for m, v in d_by_mode.items() for _ in range(len(v))]
+    return pd.DataFrame({"sample_id": np.arange(len(d)), "status": "ok", "disc.total": d,
+                         "param.mode": modes, "search.log_weight": 0.0})
+
+
+def test_mode_probabilities_are_untempered_and_the_ranking_check_reads_their_band():
+    """Decision P8: the modes' shares at tau = 1, tempering within a mode only; the ranking is
+    called settled only when no bootstrap resample of the falls could turn it."""
+    from fallsweep.inverse import posterior as P
+    rng = np.random.default_rng(3)
+    # many poor falls of a broad mode against a few good ones of a narrow mode: tempering all
+    # falls together (the earlier rule) favours the broad mode, tau = 1 the good fits
+    table = _scored({"narrow": np.r_[rng.uniform(0.0, 2.0, 2), rng.uniform(40, 80, 198)],
+                     "broad": rng.uniform(10.0, 20.0, 200)})
+    post, info = P.likelihood_posterior(table)
+    old, old_info = P.likelihood_posterior(table, mode_tau=None)
+    share = lambda p, m: p.loc[p["param.mode"] == m, "search.weight"].sum()  # noqa: E731
+    assert info["mode_tau"] == 1.0 and old_info["tau"] > 1.0
+    lo = -(table["disc.total"] - table["disc.total"].min()) / 2.0
+    w = np.exp(lo)
+    assert share(post, "narrow") == pytest.approx(w[:200].sum() / w.sum(), abs=1e-12)
+    assert share(post, "narrow") > 0.8 and share(old, "narrow") < 0.5
+    # within the narrow mode the weights are tempered to its own ESS target
+    wn = post.loc[post["param.mode"] == "narrow", "search.weight"].to_numpy()
+    assert info["tau_by_mode"]["narrow"] > 1.0
+    assert wn.sum() ** 2 / np.sum(wn ** 2) == pytest.approx(P.ESS_TARGET, rel=0.02)
+    # twenty good falls: the ranking holds over every resample
+    table = _scored({"narrow": np.r_[rng.uniform(0.0, 2.0, 20), rng.uniform(40, 80, 180)],
+                     "broad": rng.uniform(10.0, 20.0, 200)})
+    post, info = P.likelihood_posterior(table)
+    ev = P.mode_evidence(table, info["log_omega"], {"narrow": 0.5, "broad": 0.5},
+                         info["mode_tau"])
+    r = P.ranking_check(ev)
+    assert r["top"] == "narrow" and r["settled"] and r["band"][0] > r["rival_q95"]
+    assert r["message"].startswith("the mode ranking holds")
+    # one excellent fall carries the top mode: a resample without it turns the ranking
+    table = _scored({"lucky": np.r_[0.0, rng.uniform(40, 80, 199)],
+                     "fair": rng.uniform(6.0, 10.0, 20)})
+    post, info = P.likelihood_posterior(table)
+    ev = P.mode_evidence(table, info["log_omega"], {"lucky": 0.5, "fair": 0.5},
+                         info["mode_tau"])
+    r = P.ranking_check(ev)
+    assert r["top"] == "lucky" and not r["settled"]
+    assert r["band"][0] < r["rival_q95"]
+    assert r["message"].startswith("the mode ranking is not settled") and "lucky" in r["message"]
+    assert P.ranking_check(ev.iloc[:1]) == {}
+
 
 def test_mode_evidence_and_bayes_factors_on_a_synthetic_model(fake_engine):
     """A push observed: the push mode carries the evidence (posterior share, Bayes factor

@@ -7,6 +7,7 @@ One tiny search of the worked case (configs/cases/platform_3m.toml) on the nativ
 shared by the module: 64 falls, 2 CEM rounds of 32 (about 10 s on 2 CPU cores)."""
 
 import base64
+import html
 import json
 import re
 import shutil
@@ -204,6 +205,9 @@ def test_mode_probabilities_match_the_tables(page, case_dir):
     assert acc["mode_tau"] == 1.0
     assert f"weight at tau = {R._fmt(acc['mode_tau'])}" in text
     assert f"effective sample size {R._fmt(acc['mode_ess'])}" in text
+    # the ranking check's verdict, as the search recorded it
+    ranking = rec["inverse"]["ranking"]
+    assert ranking and html.escape(ranking["message"]) in text
 
 
 def test_intervals_and_ranked_numbers_match_the_tables(page, case_dir):

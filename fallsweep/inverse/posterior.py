@@ -98,7 +98,8 @@ from fallsweep.physics.status import FLAGGED_STATUS
 from fallsweep.space import active_mask
 
 __all__ = ["rank_candidates", "abc_posterior", "likelihood_posterior", "mode_evidence",
-           "fit_check", "null_quantile", "null_draws", "rule_shares", "mode_bootstrap", "credible_intervals", "weighted_quantiles",
+           "fit_check", "ranking_check", "null_quantile", "null_draws", "rule_shares",
+           "mode_bootstrap", "credible_intervals", "weighted_quantiles",
            "usable_rows", "effective_size", "FLAGGED_STATUS", "MIN_ACCEPTED", "QUANTILES",
            "ESS_TARGET", "ESS_FRACTION", "FIT_ALPHA", "TAU_MAX", "MODE_TAU",
            "POSTERIOR_RULES"]
@@ -473,3 +474,37 @@ def fit_check(table: pd.DataFrame, observation, alpha: float = FIT_ALPHA) -> dic
            "and its uncertainties)" % (best, thr, 100 * (1 - alpha)))
     return {"explained": explained, "best_disc": best, "threshold": thr, "alpha": alpha,
             "dof": int(observation.n_continuous), "p_value": p, "message": msg}
+
+
+def ranking_check(evidence) -> dict:
+    """Does the most probable mode lead by more than the Monte Carlo error of the estimate?
+
+    ``evidence``: :func:`mode_evidence`'s rows (a DataFrame or its records).  The ranking is
+    ``settled`` when the top mode's bootstrap 5 % quantile lies above every other mode's
+    bootstrap 95 % quantile (the same 200 resamples of the simulated falls, BOOTSTRAP_DRAWS):
+    then no plausible resample of these falls puts another mode first.  At tau = 1 (decision
+    P8) a mode's probability may rest on one or two falls (measured: bench/RESULTS.md, 5 of
+    11 survey cases with an ESS of 1.0-2.3); a resample without them can turn the ranking,
+    and the answer must say so rather than report its point estimate alone.  Returns
+    {"top", "probability", "band" (5 %, 95 %), "rival", "rival_q95", "settled", "message"};
+    {} without at least two modes."""
+    ev = pd.DataFrame(evidence)
+    if len(ev) < 2:
+        return {}
+    i = int(np.argmax(ev["posterior"].to_numpy(float)))
+    top = ev.iloc[i]
+    others = ev.drop(ev.index[i])
+    q95 = others["posterior_q95"].to_numpy(float)
+    q95 = np.where(np.isfinite(q95), q95, 0.0)
+    j = int(np.argmax(q95))
+    rival, rival_hi = str(others["mode"].iloc[j]), float(q95[j])
+    lo, hi = float(top["posterior_q05"]), float(top["posterior_q95"])
+    settled = bool(math.isfinite(lo) and lo > rival_hi)
+    msg = (f"the mode ranking holds over the bootstrap resamples: {top['mode']} "
+           f"{top['posterior']:.2f} (5-95 % {lo:.2f}-{hi:.2f}), {rival} at most {rival_hi:.2f}"
+           if settled else
+           f"the mode ranking is not settled by these simulated falls: {top['mode']} "
+           f"{top['posterior']:.2f} (bootstrap 5-95 % {lo:.2f}-{hi:.2f}) against {rival} up to "
+           f"{rival_hi:.2f}; it rests on few falls (raise the budget, or add evidence)")
+    return {"top": str(top["mode"]), "probability": float(top["posterior"]), "band": [lo, hi],
+            "rival": rival, "rival_q95": rival_hi, "settled": settled, "message": msg}

@@ -73,8 +73,9 @@ from fallsweep.inverse.case import (CASE_KEYS, CASE_OPTIONS, METHODS, Case, chec
                                     check_mode_labels, check_options, load_case, resolve_config,
                                     resolve_observation)
 from fallsweep.inverse.posterior import (ESS_TARGET, FLAGGED_STATUS, MIN_ACCEPTED, QUANTILES,
-                                         abc_posterior, credible_intervals, fit_check, likelihood_posterior, mode_evidence,
-                                         rank_candidates, usable_rows)
+                                         abc_posterior, credible_intervals, fit_check,
+                                         likelihood_posterior, mode_evidence, rank_candidates,
+                                         ranking_check, usable_rows)
 from fallsweep.inverse.proposal import (MAX_ROUNDS, MIN_ELITES, Marginal, Proposal, Stratified,
                                         grid_specs, log_weights, prior_state, refit,
                                         round_sizes)
@@ -87,7 +88,7 @@ __all__ = ["inverse_search", "InverseResult", "evaluate", "Placement", "CPU_BATC
            "abc_posterior", "credible_intervals", "FLAGGED_STATUS", "MIN_ACCEPTED", "QUANTILES",
            "load_case", "check_options", "Case", "CASE_KEYS", "CASE_OPTIONS", "METHODS",
            "MAX_ROUNDS", "MIN_ELITES", "NUISANCE", "nuisance_specs", "search_config",
-           "FitWarning"]
+           "FitWarning", "RankingWarning"]
 
 #: falls per batched call on a CPU when the config's chunk_size is "auto"
 CPU_BATCH = 32
@@ -102,6 +103,11 @@ NUISANCE = ("stature_m", "mass_kg", "friction", "ground_stiffness_scale")
 
 class FitWarning(UserWarning):
     """No simulated fall explains the evidence (fallsweep.inverse.posterior.fit_check)."""
+
+
+class RankingWarning(UserWarning):
+    """The most probable mode does not lead by more than the Monte Carlo error of the mode
+    probabilities (fallsweep.inverse.posterior.ranking_check)."""
 
 
 def nuisance_specs(cfg: SweepConfig, nuisance=True) -> dict:
@@ -253,6 +259,12 @@ class InverseResult:
     def fit(self) -> dict:
         """The goodness-of-fit check (fallsweep.inverse.posterior.fit_check)."""
         return dict(self.record["inverse"].get("fit") or {})
+
+    @property
+    def ranking(self) -> dict:
+        """Whether the top mode leads by more than the Monte Carlo error of the mode
+        probabilities (fallsweep.inverse.posterior.ranking_check; {} with one mode)."""
+        return dict(self.record["inverse"].get("ranking") or {})
 
     @property
     def explained(self) -> bool:
@@ -567,6 +579,9 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     fit = fit_check(table, obs)
     if not fit["explained"]:
         warnings.warn(fit["message"], FitWarning, stacklevel=2)
+    ranking = ranking_check(evidence) if evidence else {}
+    if ranking and not ranking["settled"] and fit["explained"]:
+        warnings.warn(ranking["message"], RankingWarning, stacklevel=2)
     wall = time.perf_counter() - t_start
     w = post["search.weight"].to_numpy(float)
     statuses = table["status"].value_counts().to_dict()
@@ -595,6 +610,7 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
                        "ess": float(w.sum() ** 2 / np.sum(w ** 2)) if w.size else 0.0},
             "evidence": evidence,
             "fit": fit,
+            "ranking": ranking,
             "stratified": bool(stratified),
             "nuisance": added,
             "flagged": {s: int(statuses.get(s, 0)) for s in FLAGGED_STATUS},
