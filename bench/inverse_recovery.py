@@ -169,7 +169,7 @@ def evaluate_case(name, mode, height, row, extra, args):
            "abc_mode_probabilities": abc_probs,
            "abc_true_mode_first": bool(max(abc_probs, key=abc_probs.get) == mode),
            "explained": bool(res.explained), "fit": res.fit,
-           "evidence": res.evidence.to_dict("records"),
+           "evidence": res.evidence.to_dict("records"), "ranking": res.ranking,
            "tau": res.record["inverse"]["accept"]["tau"],
            "ess": res.record["inverse"]["accept"]["ess"],
            "flagged": res.record["inverse"]["flagged"], "wall_s": time.perf_counter() - t0}
@@ -218,6 +218,9 @@ def summarise(rows):
         "best_within_0.2m": sum(max(r["best_head_distance_m"], r["best_pelvis_distance_m"]) < 0.2
                                 for r in real),
         "explained": sum(r["explained"] for r in real),
+        "ranking_settled": sum(bool((r.get("ranking") or {}).get("settled")) for r in real),
+        "ranking_settled_and_right": sum(bool((r.get("ranking") or {}).get("settled"))
+                                         and r["true_mode_first"] for r in real),
         "impossible_flagged": all(not r["explained"] for r in rows if r["mode"] == "none"),
     }
 
