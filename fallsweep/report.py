@@ -847,10 +847,12 @@ def _method_section(R, obs) -> str:
              ("batch size", inv.get("batch_size")), ("elite fraction", inv.get("elite_fraction")),
              ("search seed", inv.get("seed")), ("facing unknown", inv.get("unknown_facing")),
              ("posterior rule", acc.get("rule")),
-             *((("tau (of the most probable mode)", acc.get("tau")),
+             *((("tau (of the most probable mode)" if acc.get("mode_tau") else "tau",
+                 acc.get("tau")),
                 ("sd scale sqrt(tau)", acc.get("sd_scale")),
-                ("tau of the mode probabilities", acc.get("mode_tau")),
-                ("effective sample size at that tau", acc.get("mode_ess")))
+                *((("tau of the mode probabilities", acc.get("mode_tau")),
+                   ("effective sample size at that tau", acc.get("mode_ess")))
+                  if acc.get("mode_tau") else ()))
                if acc.get("rule") == "likelihood" else (("eps", acc.get("eps")),)),
              ("accepted falls", acc.get("n_accepted")),
              ("effective sample size of the weighted falls", acc.get("ess")),
