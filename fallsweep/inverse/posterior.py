@@ -265,8 +265,8 @@ def likelihood_posterior(table: pd.DataFrame, log_weights=None, *,
     probability is its share of the weights at temperature ``mode_tau``, and within each mode
     the weights are tempered to the mode's own tau (ESS ``ess_target`` within the mode): the
     posterior table's weights are P(m | obs) x the tempered weight within m, so its mode shares
-    are the mode probabilities.  ``mode_tau=None`` tempers all falls together (one tau, the
-    rule before 2026-12-17, decision P8).
+    are the mode probabilities.  ``mode_tau=None`` tempers all falls together (one tau: the
+    rule before decision P8 of 2026-12-17, kept for comparison).
 
     The posterior table holds the usable falls whose weight is not negligible, with
     normalised ``search.weight`` and ``search.log_lik`` (-D / 2 tau of the fall's mode),
