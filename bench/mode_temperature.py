@@ -29,7 +29,7 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from fallsweep.inverse.posterior import (credible_intervals, effective_size,  # noqa: E402
-                                         likelihood_posterior, usable_rows)
+                                         likelihood_posterior, rule_shares, usable_rows)
 from inverse_recovery import ACTIVE, PRIOR, SUBJECT  # noqa: E402
 
 RULES = ("ess10", "ess5", "ess3", "tau2", "tau1", "default")
@@ -48,11 +48,9 @@ def shares(table: pd.DataFrame, levels, rule: str):
         tau = likelihood_posterior(table, lw, ess_target=float(rule[3:]), mode_tau=None)[1]["tau"]
     else:
         tau = float(rule[3:])
-    lo = np.where(ok, lw - (d - d[ok].min()) / (2.0 * tau), -np.inf)
-    w = np.exp(lo - lo[ok].max())
-    w /= w.sum()
     lab = table["param.mode"].astype(str).to_numpy()
-    return tau, {m: float(w[lab == m].sum()) for m in levels}, effective_size(lo)
+    p = rule_shares(d[ok], lw[ok], lab[ok], levels, {"rule": "likelihood", "mode_tau": tau})
+    return tau, p, effective_size(lw[ok] - d[ok] / (2.0 * tau))
 
 
 def coverage(table: pd.DataFrame, row: dict, mode: str, mode_tau):

@@ -290,21 +290,18 @@ def likelihood_posterior(table: pd.DataFrame, log_weights=None, *,
     labels = (table["param.mode"].astype(str).to_numpy() if by_mode
               else np.full(len(table), "any", dtype=object))
     groups = list(dict.fromkeys(labels[ok]))
-    # between the groups: the shares at mode_tau (one group: the whole weight)
+    tau_by = {str(g): _tempered(lw[ok & (labels == g)], d[ok & (labels == g)], ess_target)
+              for g in groups}
+    # between the groups: the shares at mode_tau (one group: all the weight, at its own tau)
     lo_modes = np.full(len(table), -np.inf)
-    lo_modes[ok] = lw[ok] - (d[ok] - d_min) / (2.0 * (mode_tau or 1.0))
-    total = logsumexp(lo_modes[ok])
+    lo_modes[ok] = lw[ok] - (d[ok] - d_min) / (2.0 * (mode_tau if by_mode else tau_by["any"]))
     log_w = np.full(len(table), -np.inf)
     tau_of = np.ones(len(table))
-    tau_by = {}
-    for g in groups:
+    for g in groups:               # within a group: its own tau, scaled to the group's share
         sel = ok & (labels == g)
-        tau_g = _tempered(lw[sel], d[sel], ess_target)
-        lo_g = lw[sel] - (d[sel] - d[sel].min()) / (2.0 * tau_g)
-        share = logsumexp(lo_modes[sel]) - total if by_mode else 0.0
-        log_w[sel] = lo_g - logsumexp(lo_g) + share
-        tau_of[sel] = tau_g
-        tau_by[str(g)] = float(tau_g)
+        tau_of[sel] = tau_by[str(g)]
+        lo_g = lw[sel] - (d[sel] - d[sel].min()) / (2.0 * tau_of[sel])
+        log_w[sel] = lo_g - logsumexp(lo_g) + logsumexp(lo_modes[sel])
     w = np.exp(log_w - log_w[ok].max())
     keep = ok & (w >= _NEGLIGIBLE)
     post = table[keep].copy()
@@ -312,9 +309,6 @@ def likelihood_posterior(table: pd.DataFrame, log_weights=None, *,
     post["search.log_lik"] = -d[keep] / (2.0 * tau_of[keep])
     post = post.sort_values(["disc.total", "sample_id"], kind="stable").reset_index(drop=True)
     top = max(groups, key=lambda g: logsumexp(log_w[ok & (labels == g)]))
-    if not by_mode:                       # one tau for all: omega = w exp(-(D - D_min) / 2 tau)
-        lo_modes = np.full(len(table), -np.inf)
-        lo_modes[ok] = lw[ok] - (d[ok] - d_min) / (2.0 * tau_by["any"])
     info.update(tau=float(tau_by[str(top)]), tau_by_mode=tau_by if by_mode else {},
                 ess=effective_size(log_w), mode_ess=effective_size(lo_modes),
                 log_omega=lo_modes)
