@@ -395,6 +395,9 @@ def results_frame(samples: pd.DataFrame, res: dict, sc) -> pd.DataFrame:
         cols[f"final.{key}.distance_m"] = np.where(has_platform, fxy[:, 0] - edge,
                                                    np.linalg.norm(fxy, axis=1))
     cols["rest.time_s"] = np.asarray(res["rest_time"], float)
+    # the simulated end: duration_s, or earlier where the fall ended at rest (decision T10)
+    if "time_end" in res:
+        cols["sim.end_time_s"] = np.asarray(res["time_end"], float)
     cols["sim.max_depth_m"] = np.asarray(res["max_depth"], float)
     cols["sim.max_speed_mps"] = np.asarray(res["max_speed"], float)
     # injury-risk interpretation (fallsweep.injury, decisions I1-I8): element-wise functions of

@@ -155,6 +155,17 @@ static inline void friction_force(double* ft, const double* vt, double fn, doubl
   for (int k = 0; k < 3; k++) ft[k] = -coef * vt[k];
 }
 
+/* contact.friction_slopes: the viscous coefficient ct and the rank-one correction cr */
+static inline void friction_slopes(const double* vt, double fn, double mu, double cap, double v_eps,
+                                   double* ct, double* cr) {
+  double speed2 = dot3(vt, vt) + v_eps * v_eps;
+  double speed = sqrt(speed2);
+  double raw = mu * fn / speed;
+  int capped = raw >= cap;
+  *ct = dmin(raw, cap);
+  *cr = capped ? 0.0 : *ct / speed2;
+}
+
 /* contact._support_below for one ellipsoid: deepest point along -n and n.p */
 static inline double support_below(const double* c, const double* S3, const double* n, double* p) {
   double Sn[3];
@@ -233,6 +244,8 @@ typedef struct {
   /* linearised normal contacts (point, normal, k, c, body a, body b (-1 = world)) */
   int nlin;
   double lp[NCMAX][3], ln[NCMAX][3], lk[NCMAX], lc[NCMAX];
+  /* the friction's linearisation (contact.ContactOutput.lin_ct, lin_cr, lin_kt, lin_vt; T11) */
+  double lct[NCMAX], lcr[NCMAX], lkt[NCMAX], lvt[NCMAX][3];
   int la[NCMAX], lb[NCMAX];
 } lin_t;
 
@@ -241,6 +254,10 @@ typedef struct {
   double env_force[G], env_normal[G], env_depth[G], self_force[G], floor_depth[G];
   int impact;   /* contact.ContactOutput.impact */
   double xi[G][NENV][3], vt[G][NENV][3];   /* friction anchors after the slip, tangential velocities */
+  /* the contact points and normals of the touching environment contacts (touch 1), for the
+   * anchors' mean velocity over the step (contact.advance_anchor, decision T11) */
+  double tp[G][NENV][3], tn[G][NENV][3];
+  int touch[G][NENV];
 } cout_t;
 
 /* contact.evaluate */
@@ -325,10 +342,15 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
         o->impact = 1;
       double fn = normal_force(depth, -vn, &env);
       double ft[3] = {0, 0, 0};
+      double f_ct = 0.0, f_cr = 0.0, f_kt = 0.0, f_vt[3] = {0.0, 0.0, 0.0};
+      int saturated = 0;
       if (depth > 0.0) {
         double vt[3];
         for (int k = 0; k < 3; k++) vt[k] = v[k] - vn * n[k];
         friction_force(ft, vt, fn, env.mu, c_cap_env, S->v_eps);
+        friction_slopes(vt, fn, env.mu, c_cap_env, S->v_eps, &f_ct, &f_cr);
+        for (int k = 0; k < 3; k++) { f_vt[k] = vt[k]; o->tp[g][kind][k] = p[k]; o->tn[g][kind][k] = n[k]; }
+        o->touch[g][kind] = 1;
         if (S->stick_xi > 0.0) {
           /* contact.stick_friction (decision C9): an anchor spring of stiffness mu fn / xi_s
            * holds the contact point; the anchor slides once it is xi_s away */
@@ -339,8 +361,10 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
           double xm = sqrt(dot3(xt, xt));
           if (xm > S->stick_xi) for (int k = 0; k < 3; k++) xt[k] *= S->stick_xi / xm;
           double kt = env.mu * fn / S->stick_xi;
+          f_kt = xm > S->stick_xi ? 0.0 : kt;
           for (int k = 0; k < 3; k++) ft[k] = ft[k] - kt * xt[k];
           double fm = sqrt(dot3(ft, ft)), lim = env.mu * fn;
+          saturated = fm > lim;
           if (fm > lim) for (int k = 0; k < 3; k++) ft[k] *= lim / fm;
           for (int k = 0; k < 3; k++) { o->xi[g][kind][k] = xt[k]; o->vt[g][kind][k] = vt[k]; }
         }
@@ -352,10 +376,14 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
       nsum += fn;
       double kn, cn;
       normal_slopes(depth, &env, &kn, &cn);
-      if (fn > 0 && (kn * mask != 0.0 || cn * mask != 0.0)) {
+      /* the friction's tangent below its Coulomb limit (decision T11) */
+      int free_ = depth > 0.0 && fn > 0 && !saturated;
+      if (!free_) { f_ct = 0.0; f_cr = 0.0; f_kt = 0.0; }
+      if (fn > 0 && (kn * mask != 0.0 || cn * mask != 0.0 || f_ct * mask != 0.0 || f_kt * mask != 0.0)) {
         int l = L->nlin++;
-        for (int k = 0; k < 3; k++) { L->lp[l][k] = p[k]; L->ln[l][k] = n[k]; }
+        for (int k = 0; k < 3; k++) { L->lp[l][k] = p[k]; L->ln[l][k] = n[k]; L->lvt[l][k] = f_vt[k]; }
         L->lk[l] = kn * mask; L->lc[l] = cn * mask; L->la[l] = g; L->lb[l] = -1;
+        L->lct[l] = f_ct * mask; L->lcr[l] = f_cr * mask; L->lkt[l] = f_kt * mask;
       }
     }
     for (int k = 0; k < 3; k++) { o->force[g][k] = fsum[k] * mask; o->torque[g][k] = tsum[k] * mask; }
@@ -419,9 +447,12 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
     o->self_force[i] += fmag;
     o->self_force[j] += fmag;
     if (fn > 0) {
+      double f_ct, f_cr;
+      friction_slopes(vt, fn, slf.mu, cap, S->v_eps, &f_ct, &f_cr);
       int l = L->nlin++;
-      for (int k = 0; k < 3; k++) { L->lp[l][k] = xc[k]; L->ln[l][k] = n[k]; }
+      for (int k = 0; k < 3; k++) { L->lp[l][k] = xc[k]; L->ln[l][k] = n[k]; L->lvt[l][k] = vt[k]; }
       L->lk[l] = ks; L->lc[l] = cs; L->la[l] = i; L->lb[l] = j;
+      L->lct[l] = f_ct; L->lcr[l] = f_cr; L->lkt[l] = 0.0;
     }
   }
 }
@@ -465,7 +496,8 @@ static inline long event_tick(const fs_static* S, double te) {
 /* dynamics.applied_forces at the state of d (after mj_fwdPosition / mj_fwdVelocity): sets
  * d->qfrc_applied and d->xfrc_applied, fills K and C (nv x nv) and, when rec != NULL, the record */
 static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* m, mjData* d, float* rec,
-                           double* Km, double* Cm, long ticks, int* impact, double* xi, double* vt_out) {
+                           double* Km, double* Cm, long ticks, int* impact, double* xi, double* vt_out,
+                           cout_t* o_out) {
   const int nv = m->nv;
   double t = d->time;
   const double* q = d->qpos + 7;
@@ -498,6 +530,7 @@ static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* 
   contact_evaluate(S, P, m, d, xi, &o, &L);
   if (impact) *impact = o.impact;
   if (xi) { memcpy(xi, o.xi, sizeof(o.xi)); memcpy(vt_out, o.vt, sizeof(o.vt)); }
+  if (o_out) *o_out = o;
   mju_zero(d->xfrc_applied, 6 * m->nbody);
   for (int g = 0; g < G; g++) {
     double* x = d->xfrc_applied + 6 * S->body_ids[g];
@@ -550,7 +583,7 @@ static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* 
   const double* root = d->subtree_com + 3;
   for (int l = 0; l < L.nlin; l++) {
     double r[3] = {L.lp[l][0] - root[0], L.lp[l][1] - root[1], L.lp[l][2] - root[2]};
-    double jn[NVMAX];
+    double jn[NVMAX], jt[NVMAX][3], jv[NVMAX];
     int idx[NVMAX], nnz = 0;
     const double* ma = S->dof_mask[L.la[l]];
     const double* mb = L.lb[l] >= 0 ? S->dof_mask[L.lb[l]] : NULL;
@@ -561,13 +594,18 @@ static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* 
       double jp[3];
       cross3(jp, cd, r);
       for (int k = 0; k < 3; k++) jp[k] = cd[3 + k] + jp[k];
-      jn[nnz] = dot3(jp, L.ln[l]) * w;
+      double pn = dot3(jp, L.ln[l]);
+      jn[nnz] = pn * w;
+      for (int k = 0; k < 3; k++) jt[nnz][k] = (jp[k] - pn * L.ln[l][k]) * w;
+      jv[nnz] = dot3(jt[nnz], L.lvt[l]);
       idx[nnz++] = v;
     }
+    /* dynamics.applied_forces: normal stiffness and damping, then the friction's (T11) */
     for (int x = 0; x < nnz; x++)
       for (int y = 0; y < nnz; y++) {
-        Km[idx[x] * nv + idx[y]] += jn[x] * (L.lk[l] * jn[y]);
-        Cm[idx[x] * nv + idx[y]] += jn[x] * (L.lc[l] * jn[y]);
+        double tt = dot3(jt[x], jt[y]);
+        Km[idx[x] * nv + idx[y]] += jn[x] * (L.lk[l] * jn[y]) + L.lkt[l] * tt;
+        Cm[idx[x] * nv + idx[y]] += jn[x] * (L.lc[l] * jn[y]) + L.lct[l] * tt - jv[x] * (L.lcr[l] * jv[y]);
       }
   }
 }
@@ -575,11 +613,40 @@ static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* 
 /* one accepted step of dynamics.step_data + stepping (the adaptive clock); writes the record of
  * the pre-step state when rec != NULL.  cs: the lane's clock (native.CLOCK_FIELDS).  Returns 0
  * when the lane is already at end_ticks (nothing done, the record's ticks set to -1). */
+/* reductions.update's rest anchors (decision S5) and the rest end's (T10), in float64: every
+ * segment CoM (d->xipos, the pre-step state at time t) within rest_disp of the first anchor,
+ * within rest_end_disp of the second; where not, the anchor moves there and its time is t. */
+static void rest_fold(const fs_static* S, const mjData* d, double* cs, double t) {
+  const double r[2] = {S->rest_disp, S->rest_end_disp};
+  const int lm[2] = {CS_LM_COARSE, CS_LM_FINE};
+  for (int k = 0; k < 2; k++) {
+    double* anchor = cs + CS_REST + 3 * G * k;
+    int moved = 0;
+    for (int g = 0; g < G; g++) {
+      const double* x = d->xipos + 3 * S->body_ids[g];
+      double e = 0.0;
+      for (int j = 0; j < 3; j++) e += (x[j] - anchor[3 * g + j]) * (x[j] - anchor[3 * g + j]);
+      if (!(e <= r[k] * r[k])) moved = 1;    /* inf (no anchor yet) or NaN: moved */
+    }
+    if (moved) {
+      for (int g = 0; g < G; g++)
+        for (int j = 0; j < 3; j++) anchor[3 * g + j] = d->xipos[3 * S->body_ids[g] + j];
+      cs[lm[k]] = t;
+    }
+  }
+}
+
 static int lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjData* d, float* rec,
                      double* cs, long end_ticks) {
   const int nv = m->nv;
   long ticks = (long)cs[CS_TICKS];
-  if (ticks >= end_ticks) {
+  /* batch.ended: at the end, or at rest (reductions.rest_ended, decision T10) */
+  if (S->rest_end && cs[CS_DONE] == 0.0 && cs[CS_NACC] > 0.0) {
+    double now = (double)ticks * S->quantum;
+    if (cs[CS_LM_COARSE] < now - (S->rest_window + S->rest_margin) && cs[CS_LM_FINE] < now - S->rest_end_hold)
+      cs[CS_DONE] = 1.0;
+  }
+  if (ticks >= end_ticks || cs[CS_DONE] > 0.0) {
     if (rec) rec[R_TICKS] = -1.0f;
     return 0;
   }
@@ -588,7 +655,8 @@ static int lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjD
   mj_fwdVelocity(m, d);
   int impact = 0;
   double vt[G * NENV * 3];
-  applied_forces(S, P, m, d, rec, Km, Cm, ticks, &impact, cs + CS_XI, vt);
+  cout_t o;
+  applied_forces(S, P, m, d, rec, Km, Cm, ticks, &impact, cs + CS_XI, vt, &o);
   /* dynamics.mjx_step: environment impacts at stepping.IMPACT_DT_S or finer */
   if (S->adaptive && impact && cs[CS_LEVEL] < S->impact_level) cs[CS_LEVEL] = S->impact_level;
   mj_fwdActuation(m, d);
@@ -651,8 +719,35 @@ static int lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjD
     d->qvel[i] = d->qvel[i] + h * a[i];
     cs[CS_A + i] = a[i];
   }
+  rest_fold(S, d, cs, (double)ticks * S->quantum);   /* the pre-step state, as the reductions */
   mj_integratePos(m, d->qpos, vth, h);
-  for (int k = 0; k < G * NENV * 3; k++) cs[CS_XI + k] += h * vt[k];   /* decision C9 */
+  /* contact.advance_anchor (decisions C9, T11): each touching contact point's mean tangential
+   * velocity over the step, v_t + th h J_t a, with the pre-step kinematics (d->cdof) */
+  {
+    const double* root = d->subtree_com + 3;
+    for (int g = 0; g < G; g++)
+      for (int kind = 0; kind < NENV; kind++) {
+        double* x = cs + CS_XI + (g * NENV + kind) * 3;
+        const double* v0 = vt + (g * NENV + kind) * 3;
+        double dv[3] = {0.0, 0.0, 0.0};
+        if (o.touch[g][kind]) {
+          const double* p = o.tp[g][kind];
+          const double* n = o.tn[g][kind];
+          double r[3] = {p[0] - root[0], p[1] - root[1], p[2] - root[2]};
+          const double* ma = S->dof_mask[g];
+          for (int v = 0; v < nv; v++) {
+            if (ma[v] == 0.0) continue;
+            const double* cd = d->cdof + 6 * v;
+            double jp[3];
+            cross3(jp, cd, r);
+            for (int k = 0; k < 3; k++) jp[k] = cd[3 + k] + jp[k];
+            double pn = dot3(jp, n);
+            for (int k = 0; k < 3; k++) dv[k] += (jp[k] - pn * n[k]) * ma[v] * a[v];
+          }
+        }
+        for (int k = 0; k < 3; k++) x[k] += h * (v0[k] + th * h * dv[k]);
+      }
+  }
   ticks += nt;
   cs[CS_TICKS] = (double)ticks;
   cs[CS_HAVE] = 1.0;
@@ -671,7 +766,7 @@ int fs_forces(const fs_static* S, const fs_lane* P, const mjModel* m, mjData* d,
               float* rec, double* xi, double* vt) {
   mj_fwdPosition(m, d);
   mj_fwdVelocity(m, d);
-  applied_forces(S, P, m, d, rec, Km, Cm, (long)floor(d->time / S->quantum + 0.5), NULL, xi, vt);
+  applied_forces(S, P, m, d, rec, Km, Cm, (long)floor(d->time / S->quantum + 0.5), NULL, xi, vt, NULL);
   return 0;
 }
 

@@ -146,10 +146,25 @@ def empty_sample(static: Static, d: mjx.Data) -> TrajectorySample:
                             z(3, 3), z(G), z(G), z(G), z(G))
 
 
+def now(static: Static, state: State):
+    """The fall's time (its clock after the last accepted step), in the state's precision."""
+    return state.clock.ticks.astype(state.d.qpos.dtype) * static.quantum
+
+
+def ended(static: Static, state: State, end) -> jax.Array:
+    """The fall has ended: its clock is at ``end`` ticks, or (``static.rest_end``) its body is at
+    rest (reductions.rest_ended, decision T10)."""
+    done = state.clock.ticks >= end
+    if static.rest_end:
+        done = done | red.rest_ended(state.c, now(static, state))
+    return done
+
+
 def advance(static: Static, mx: mjx.Model, inp: FallInputs, state: State, k, n_steps,
             head: int, until=None) -> State:
     """Up to ``k`` attempted steps of one fall, stopping at the end of a fall of ``n_steps``
-    largest steps or once its clock reaches ``until`` ticks (all traced: one compiled program
+    largest steps, once its body is at rest (``static.rest_end``: :func:`ended`) or once its
+    clock reaches ``until`` ticks (all traced: one compiled program
     for any budget, duration and stop; advancing 10 attempts 500 times is bit for bit
     advancing 5,000 once, and ``until`` never cuts a step, so it does not change the physics).
     Under ``vmap`` the loop runs until every fall of the chunk has stopped."""
@@ -160,7 +175,7 @@ def advance(static: Static, mx: mjx.Model, inp: FallInputs, state: State, k, n_s
 
     def cond(x):
         i, s = x
-        return (i < k) & (s.clock.ticks < stop)
+        return (i < k) & (s.clock.ticks < stop) & ~ended(static, s, end)
 
     def body(x):
         i, s = x
@@ -205,8 +220,12 @@ def rollout(static: Static, mx: mjx.Model, inp: FallInputs, n_steps: int, record
     per = record_every * 2 ** static.n_levels
     one = _stepper(static, with_body(mx, inp.body), inp, head, end_ticks(static, n_steps))
 
+    end = end_ticks(static, n_steps)
+
     def block(s, j):
-        s, sample, _ = one(s)
+        s1, sample, _ = one(s)     # the attempt advance's loop makes next, unless it has ended
+        stop = ended(static, s, end)
+        s = jax.tree_util.tree_map(lambda a, b: jnp.where(stop, a, b), s, s1)
         s = advance(static, mx, inp, s, budget, n_steps, head, until=(j + 1) * per)
         return s, sample
     state, traj = jax.lax.scan(block, state, jnp.arange(n_steps // record_every, dtype=jnp.int32))
@@ -225,6 +244,11 @@ def advance_batch(mx: mjx.Model, inputs: FallInputs, state: State, k, n_steps, u
     ticks); the advance program's body."""
     return jax.vmap(lambda inp, s: advance(static, mx, inp, s, k, n_steps, head, until))(
         inputs, state)
+
+
+def ended_batch(state: State, end, *, static: Static) -> jax.Array:
+    """(B,) bool: which falls of a chunk have ended (:func:`ended`); lane refill reads it."""
+    return jax.vmap(lambda s: ended(static, s, end))(state)
 
 
 def finish_batch(state: State, *, static: Static, torso: int) -> dict:

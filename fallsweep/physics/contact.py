@@ -83,9 +83,24 @@ class ContactOutput(NamedTuple):
     #: friction anchors (decision C9), (G, N_ENV_KINDS: floor, wall, platform, railing, 3):
     #: the anchor displacement after this state's slip (tangent, at most STICK_XI_M), and
     #: the contact point's tangential velocity; 0 where a kind is not in contact.  The engine
-    #: moves the anchor by h times the velocity after an accepted step (:func:`advance_anchor`)
+    #: moves the anchor by h times the contact point's mean tangential velocity over an
+    #: accepted step (:func:`advance_anchor`)
     anchor: jax.Array = None
     slip_v: jax.Array = None
+    #: the friction's linearisation for the implicit step (decision T11), per linearised
+    #: contact (C, as ``lin_*``): the tangential damping coefficient (N s/m) and its rank-one
+    #: correction along the slip (N s^3/m^3: dF/dv_t = -ct (P - cr/ct v_t v_t^T)), the anchor
+    #: spring's stiffness (N/m), the tangential slip velocity (C, 3); all 0 where the friction
+    #: is at its Coulomb limit (sliding: explicit, as before)
+    lin_ct: jax.Array = None
+    lin_cr: jax.Array = None
+    lin_kt: jax.Array = None
+    lin_vt: jax.Array = None
+    #: (G, N_ENV_KINDS) 1 where the contact point is in contact (its anchor moves with it)
+    stick_on: jax.Array = None
+    #: (G * N_ENV_KINDS, nv, 3) the tangential Jacobians of the environment contact points,
+    #: kind-major as ``lin_*`` (set by dynamics.applied_forces; advance_anchor's mean velocity)
+    slip_jac: jax.Array = None
 
 
 def adams_step(x, x0, h0, x1, h1):
@@ -135,23 +150,49 @@ def friction_force(v_t, fn, mu, c_cap):
     return -coef[..., None] * v_t
 
 
+def friction_slopes(v_t, fn, mu, c_cap):
+    """The tangent of :func:`friction_force` (decision T11): dF/dv_t = -ct (P - (cr / ct) v_t
+    v_t^T) on the tangent plane P, with ct the viscous coefficient and cr = ct / s^2 where
+    the coefficient is mu fn / s (s = sqrt(|v_t|^2 + v_eps^2)), 0 where the cap holds it
+    (the law is linear there).  Returns (ct, cr)."""
+    speed2 = jnp.sum(v_t * v_t, axis=-1) + V_EPS * V_EPS
+    speed = jnp.sqrt(speed2)
+    raw = mu * fn / speed
+    capped = raw >= c_cap
+    ct = jnp.minimum(raw, c_cap)
+    return ct, jnp.where(capped, 0.0, ct / speed2)
+
+
 def stick_friction(ft, anchor, n, fn, mu):
     """Decision C9: the regularised friction ``ft`` plus the anchor spring -mu fn / STICK_XI_M
     times the anchor's tangential displacement (clipped to STICK_XI_M: the anchor slides), the
-    sum limited to the Coulomb force mu fn.  Returns (friction, the anchor after the slip)."""
+    sum limited to the Coulomb force mu fn.  Returns (friction, the anchor after the slip,
+    the spring's stiffness where it is linear (the anchor not sliding) else 0, whether the sum
+    was at the Coulomb limit)."""
     a_t = anchor - jnp.sum(anchor * n, -1, keepdims=True) * n
     am = jnp.linalg.norm(a_t, axis=-1)
     a_t = a_t * jnp.where(am > STICK_XI_M, STICK_XI_M / jnp.where(am > 0, am, 1.0), 1.0)[..., None]
-    ft = ft - (mu * fn / STICK_XI_M)[..., None] * a_t
+    k_stick = mu * fn / STICK_XI_M
+    ft = ft - k_stick[..., None] * a_t
     fm = jnp.linalg.norm(ft, axis=-1)
     lim = mu * fn
-    ft = ft * jnp.where(fm > lim, lim / jnp.where(fm > 0, fm, 1.0), 1.0)[..., None]
-    return ft, a_t
+    saturated = fm > lim
+    ft = ft * jnp.where(saturated, lim / jnp.where(fm > 0, fm, 1.0), 1.0)[..., None]
+    return ft, a_t, jnp.where(am > STICK_XI_M, 0.0, k_stick), saturated
 
 
-def advance_anchor(out: "ContactOutput", h):
-    """The friction anchors after an accepted step of size h (decision C9)."""
-    return out.anchor + h * out.slip_v
+def advance_anchor(out: "ContactOutput", h, qacc=None, theta: float = 0.5):
+    """The friction anchors after an accepted step of size h (decision C9): moved by the
+    contact point's tangential displacement over the step, h (v_t + theta h J_t a) with the
+    step's mean acceleration ``qacc`` (decision T11: the anchor spring is integrated as the
+    step integrates positions); ``qacc`` None: h v_t."""
+    slip = out.slip_v
+    if qacc is not None and out.slip_jac is not None:
+        G, E = out.anchor.shape[:2]
+        dv = jnp.einsum("cvk,v->ck", out.slip_jac, qacc.astype(out.slip_jac.dtype))
+        dv = dv.reshape(E, G, 3).transpose(1, 0, 2)
+        slip = slip + (theta * h) * dv * out.stick_on[..., None]
+    return out.anchor + h * slip
 
 
 def _ellipsoid_shape(xmat, size):
@@ -265,7 +306,7 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
     emask = jnp.broadcast_to(jnp.asarray(env_mask), (G,)) > 0
     if anchor is None:
         anchor = jnp.zeros((G, N_ENV_KINDS, 3), jnp.result_type(geom_xpos))
-    anchors, slips = [], []
+    anchors, slips, sticks = [], [], []
 
     def env_contact(p, depth, n):
         kind = len(lin)
@@ -280,14 +321,21 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
         fn = normal_force(depth, -vn, env_law, jnp.inf)
         vt = v - vn[:, None] * n
         ft = friction_force(vt, fn, env_law.mu, c_cap_env)
-        ft, a_t = stick_friction(ft, anchor[:, kind], n, fn, env_law.mu)
-        touching = (depth > 0.0)[:, None]
+        ft, a_t, k_t, saturated = stick_friction(ft, anchor[:, kind], n, fn, env_law.mu)
+        in_contact = depth > 0.0
+        touching = in_contact[:, None]
         ft = jnp.where(touching, ft, 0.0)
         anchors.append(jnp.where(touching, a_t, 0.0))
         slips.append(jnp.where(touching, vt, 0.0))
+        sticks.append(in_contact)
         f = fn[:, None] * n + ft
         k_n, c_n = normal_slopes(depth, env_law, jnp.inf)
-        lin.append((p, n, k_n * (fn > 0), c_n * (fn > 0)))
+        # the friction's tangent where it is below the Coulomb limit (decision T11)
+        ct, cr = friction_slopes(vt, fn, env_law.mu, c_cap_env)
+        free = in_contact & (fn > 0) & ~saturated
+        lin.append((p, n, k_n * (fn > 0), c_n * (fn > 0), jnp.where(free, ct, 0.0),
+                    jnp.where(free, cr, 0.0), jnp.where(free, k_t, 0.0),
+                    jnp.where(touching, vt, 0.0)))
         return f, jnp.cross(p - xipos, f), fn
 
     # floor: half-space z <= 0
@@ -323,7 +371,8 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
         depth_all = jnp.maximum(depth_all, d_q)
     mask = jnp.broadcast_to(jnp.asarray(env_mask, force.dtype), (G,))
     force, torque, normal = force * mask[:, None], torque * mask[:, None], normal * mask
-    lin = [(p, n, k * mask, cc * mask) for p, n, k, cc in lin]
+    lin = [(p, n, k * mask, cc * mask, ct * mask, cr * mask, kt * mask, vt)
+           for p, n, k, cc, ct, cr, kt, vt in lin]
     depth_all = depth_all * mask
     floor_depth = floor_depth * mask
     env_force = jnp.linalg.norm(force, axis=-1)
@@ -345,7 +394,10 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
     cap = DAMPING_CAP * m_red / dt
     fn = normal_force(g, -vn, self_law, jnp.inf)      # normal damping: implicit in the engine
     k_s, c_s = normal_slopes(g, self_law, jnp.inf)
-    ft = jnp.where((g > 0)[:, None], friction_force(vrel - vn[:, None] * n, fn, self_law.mu, cap), 0.0)
+    vt_s = vrel - vn[:, None] * n
+    ft = jnp.where((g > 0)[:, None], friction_force(vt_s, fn, self_law.mu, cap), 0.0)
+    ct_s, cr_s = friction_slopes(vt_s, fn, self_law.mu, cap)
+    on_s = (g > 0) & (fn > 0)
     fpair = fn[:, None] * n + ft                               # on I; -fpair on J
     ti = jnp.cross(xc - xipos[i], fpair)
     tj = jnp.cross(xc - xipos[j], -fpair)
@@ -359,12 +411,17 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
         xfrc=jnp.concatenate([force, torque], axis=-1),
         env_force_N=env_force, env_normal_N=normal, env_depth_m=depth_all,
         self_force_N=self_force, floor_depth_m=floor_depth,
-        lin_point=jnp.concatenate([p for p, _, _, _ in lin] + [xc]),
-        lin_normal=jnp.concatenate([n for _, n, _, _ in lin] + [n]),
-        lin_k=jnp.concatenate([k for _, _, k, _ in lin] + [k_s * (fn > 0)]),
-        lin_c=jnp.concatenate([cc for _, _, _, cc in lin] + [c_s * (fn > 0)]),
+        lin_point=jnp.concatenate([e[0] for e in lin] + [xc]),
+        lin_normal=jnp.concatenate([e[1] for e in lin] + [n]),
+        lin_k=jnp.concatenate([e[2] for e in lin] + [k_s * (fn > 0)]),
+        lin_c=jnp.concatenate([e[3] for e in lin] + [c_s * (fn > 0)]),
         impact=jnp.any(jnp.stack(impacts)),
         anchor=jnp.stack(anchors, axis=1), slip_v=jnp.stack(slips, axis=1),
+        lin_ct=jnp.concatenate([e[4] for e in lin] + [jnp.where(on_s, ct_s, 0.0)]),
+        lin_cr=jnp.concatenate([e[5] for e in lin] + [jnp.where(on_s, cr_s, 0.0)]),
+        lin_kt=jnp.concatenate([e[6] for e in lin] + [jnp.zeros_like(fn)]),
+        lin_vt=jnp.concatenate([e[7] for e in lin] + [jnp.where(on_s[:, None], vt_s, 0.0)]),
+        stick_on=jnp.stack(sticks, axis=1).astype(force.dtype),
     )
 
 

@@ -97,6 +97,9 @@ class Static(NamedTuple):
     adaptive: bool = True               #: False: every step is ``dt`` (references)
     theta: float = stepping.THETA       #: of the linearly implicit step
     levels: int = stepping.LEVELS       #: step levels below ``dt`` (adaptive)
+    #: a fall ends once its body is at rest (reductions.rest_ended, decision T10); False: every
+    #: fall runs to its duration (references, the convergence study)
+    rest_end: bool = True
 
     @property
     def n_levels(self) -> int:
@@ -185,8 +188,9 @@ def static_of(model, tol: float = stepping.TOLERANCE_M, adaptive: bool = True,
 
 
 def _contact_jacobians(static: Static, cdof, c_root, point, normal, n_env_kinds: int):
-    """(C, nv) normal-direction Jacobians of the linearised contacts of contact.evaluate: env
-    contacts (n_env_kinds x G rows, body vs the world), then the self-contact pairs (I vs J)."""
+    """Jacobians of the linearised contacts of contact.evaluate (env contacts, n_env_kinds x G
+    rows, body vs the world, then the self-contact pairs, I vs J): (C, nv) along the normal and
+    (C, nv, 3) of the contact point's velocity on the tangent plane."""
     mask = jnp.asarray(static.dof_mask, cdof.dtype)                    # (G, nv)
     G = mask.shape[0]
     pairs = np.asarray(static.pairs, np.int32).reshape(-1, 2)
@@ -197,7 +201,9 @@ def _contact_jacobians(static: Static, cdof, c_root, point, normal, n_env_kinds:
     jn = jnp.einsum("cvk,ck->cv", jp, normal)
     ma = mask[a_idx]
     mb = jnp.where((b_idx >= 0)[:, None], mask[np.maximum(b_idx, 0)], 0.0)
-    return jn * (ma - mb)
+    rel = ma - mb
+    jt = (jp - jn[:, :, None] * normal[:, None, :]) * rel[:, :, None]
+    return jn * rel, jt
 
 
 def event_ticks(static: Static, ctrl: Controls):
@@ -258,10 +264,18 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
     f = on * ctrl.push_force_N
     xfrc = xfrc.at[pb].add(jnp.concatenate([f, jnp.cross(point - xipos[pb], f)]))
     z6 = jnp.zeros(6, tau.dtype)
-    jn = _contact_jacobians(static, jnp.asarray(cdof, tau.dtype), jnp.asarray(subtree_com[1], tau.dtype),
-                            out.lin_point, out.lin_normal, 4)
-    K = jnp.diag(jnp.concatenate([z6, k_imp])) + jn.T @ (out.lin_k[:, None] * jn)
-    C = jnp.diag(jnp.concatenate([z6, c_imp])) + jn.T @ (out.lin_c[:, None] * jn)
+    jn, jt = _contact_jacobians(static, jnp.asarray(cdof, tau.dtype),
+                                jnp.asarray(subtree_com[1], tau.dtype), out.lin_point,
+                                out.lin_normal, contact_mod.N_ENV_KINDS)
+    # friction below its Coulomb limit, linearised (decision T11): the anchor springs' stiffness
+    # and the viscous friction's tangent on the tangent plane, J_t^T diag(.) J_t, minus the
+    # rank-one correction along the slip where the coefficient is mu F_n / s
+    kt_ct = jnp.einsum("cvk,cs,cwk->svw", jt, jnp.stack([out.lin_kt, out.lin_ct], -1), jt)
+    jv = jnp.einsum("cvk,ck->cv", jt, out.lin_vt)
+    K = jnp.diag(jnp.concatenate([z6, k_imp])) + jn.T @ (out.lin_k[:, None] * jn) + kt_ct[0]
+    C = (jnp.diag(jnp.concatenate([z6, c_imp])) + jn.T @ (out.lin_c[:, None] * jn) + kt_ct[1]
+         - jv.T @ (out.lin_cr[:, None] * jv))
+    out = out._replace(slip_jac=jt[:contact_mod.N_ENV_KINDS * len(static.body_ids)])
     return qfrc, xfrc, out, K, C
 
 
@@ -311,5 +325,5 @@ def mjx_step(static: Static, m: mjx.Model, d: mjx.Data, params: PhysicsParams, c
     d = d.replace(qpos=keep(d.qpos, d0.qpos), qvel=keep(d.qvel, d0.qvel),
                   act=keep(d.act, d0.act), time=keep(d.time, d0.time),
                   qacc=keep(d.qacc, d0.qacc), qacc_warmstart=keep(d.qacc_warmstart, d0.qacc_warmstart))
-    anchor = jnp.where(accept, contact_mod.advance_anchor(out, h), anchor)
+    anchor = jnp.where(accept, contact_mod.advance_anchor(out, h, qacc, th), anchor)
     return d, out, accept, new_clock, anchor

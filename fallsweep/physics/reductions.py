@@ -66,6 +66,21 @@ SUPPORT_WINDOW_S = 0.01         #: contacts made in the first 10 ms are the init
 #: of a lying body (torso on its back about 1.9 Hz, bench/RESULTS.md), so a rocking of more
 #: than the displacement is seen
 REST_WINDOW_S = 0.3
+#: rest end (decision T10): a fall ends once every segment CoM has also stayed within this
+#: distance of where it was when it last moved by more (a second, tighter anchor), for
+#: REST_END_HOLD_S: the status ball (2 cm) still admits a creep of about 1 cm/s, which moved
+#: the final positions by up to 12 mm when the quickstart's falls ran on to 6 s; with 0.5 mm
+#: held for 0.3 s the worst of 64 falls moved on by 0.96 mm, with 1 mm held 0.3 s by 2.5 mm
+#: (native, bench/RESULTS.md "Rest end")
+REST_END_DISPLACEMENT_M = 5.0e-4
+#: and the status test has held this much longer than its window: the native engine keeps its
+#: own float64 record of when the body last moved, which may differ by a step or two from the
+#: float32 reductions' (a drift that crosses 2 cm within rounding), so a fall it ends is
+#: always ``ok`` in the table
+REST_END_MARGIN_S = 0.05
+#: how long the rest end's ball must hold (as long as the status window: a rocking slower
+#: than the torso's 1.9 Hz would be seen by neither)
+REST_END_HOLD_S = 0.3
 BRIC_CRIT_RADPS = (66.25, 56.45, 42.87)   #: Takhounts et al. (2013)
 
 
@@ -91,6 +106,8 @@ class Carry(NamedTuple):
     head_peak_w_axes: jax.Array  # (3,) peak |w_i| in the head frame
     last_moving: jax.Array       # time of the last anchor reset (the body moved)
     rest_anchor: jax.Array       # (G, 3) segment CoM positions at that time
+    last_settling: jax.Array     # the same for the rest end's 0.5 mm ball (T10)
+    settle_anchor: jax.Array     # (G, 3)
     max_depth: jax.Array
     max_speed: jax.Array
     floor0: jax.Array            # (G,) bool, on the floor at t = 0
@@ -139,7 +156,8 @@ def init(grid: Grid, dtype=jnp.float32) -> Carry:
         hic_k=jnp.ones((), jnp.int32), hic_kc=jnp.ones((), jnp.int32),
         ticks_prev=jnp.zeros((), jnp.int32), hic15=z(), hic36=z(),
         head_peak_w=z(), head_peak_w_axes=z(3), last_moving=z(),
-        rest_anchor=jnp.full((G, 3), jnp.inf, dtype), max_depth=z(), max_speed=z(),
+        rest_anchor=jnp.full((G, 3), jnp.inf, dtype), last_settling=z(),
+        settle_anchor=jnp.full((G, 3), jnp.inf, dtype), max_depth=z(), max_speed=z(),
         floor0=jnp.zeros((G,), bool), landing_time=jnp.asarray(jnp.inf, dtype),
         landing_pos=z(2, 3), step=jnp.zeros((), jnp.int32))
 
@@ -235,6 +253,8 @@ def update(c: Carry, ticks, head: int, pelvis: int, env_force, env_depth, floor_
     # rest (S5): moved = some segment left the ball around its anchor (inf at the start)
     drift = jnp.sum((com_pos - c.rest_anchor) ** 2, axis=-1)
     moving = ~(jnp.max(drift) <= REST_DISPLACEMENT_M ** 2)
+    creep = jnp.sum((com_pos - c.settle_anchor) ** 2, axis=-1)
+    settling = ~(jnp.max(creep) <= REST_END_DISPLACEMENT_M ** 2)
     return Carry(
         peak_force=peak_force, peak_time=peak_time, first_contact=first_contact,
         contact_speed=contact_speed, contact_vz=contact_vz, touching0=touching0, head_vel_prev=vh,
@@ -244,10 +264,23 @@ def update(c: Carry, ticks, head: int, pelvis: int, env_force, env_depth, floor_
         head_peak_w_axes=jnp.maximum(c.head_peak_w_axes, jnp.abs(w_local)),
         last_moving=jnp.where(moving, t, c.last_moving),
         rest_anchor=jnp.where(moving, com_pos, c.rest_anchor),
+        last_settling=jnp.where(settling, t, c.last_settling),
+        settle_anchor=jnp.where(settling, com_pos, c.settle_anchor),
         max_depth=jnp.maximum(c.max_depth, jnp.max(env_depth - tissue_m)),
         max_speed=jnp.maximum(c.max_speed, jnp.max(speed)),
         floor0=floor0, landing_time=landing_time, landing_pos=landing_pos,
         step=c.step + 1)
+
+
+def rest_ended(c: Carry, t_now):
+    """The fall may end at time ``t_now`` (the clock after its last accepted step; decision
+    T10): the status test has held for REST_WINDOW_S + REST_END_MARGIN_S (so the fall is
+    ``ok``, :func:`status_code`) and every segment CoM has stayed within REST_END_DISPLACEMENT_M
+    of its anchor for REST_WINDOW_S.  The C twin keeps the same two anchors in float64
+    (``rest_fold`` in fallsweep/native/fallsweep_native.c)."""
+    t_now = jnp.asarray(t_now, c.last_moving.dtype)
+    return ((c.step > 0) & (c.last_moving < t_now - (REST_WINDOW_S + REST_END_MARGIN_S))
+            & (c.last_settling < t_now - REST_END_HOLD_S))
 
 
 def airborne(c: Carry, xipos, last_env_depth):

@@ -72,7 +72,7 @@ class CStepper:
         v_th = d.qvel + th * h * qacc
         d.qvel[:] = d.qvel + h * qacc
         mujoco.mj_integratePos(m, d.qpos, v_th, h)
-        self.anchor = np.asarray(contact_mod.advance_anchor(out, h))
+        self.anchor = np.asarray(contact_mod.advance_anchor(out, h, qacc, th))
         self.ticks += 1
         d.time = self.ticks * h
         self.last = out
