@@ -240,7 +240,7 @@ def main(argv=None) -> int:
                        description="Run (or resume) a sweep: each fall reduced to one row of "
                                    "<output_dir>/<name>/results.parquet.",
                        epilog=keys_help(), formatter_class=argparse.RawDescriptionHelpFormatter)
-    r.add_argument("config", help="path to a TOML config, or a preset name (configs/*.toml)")
+    r.add_argument("config", help="path to a TOML config, or a preset name (listed below)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help=_SET_HELP)
     r.add_argument("--backend", choices=("mjx", "native"), default=None, help=_BACKEND_HELP)
     r.add_argument("--output-dir", default=None, help="results root (default: the config's output_dir)")
@@ -279,7 +279,8 @@ def main(argv=None) -> int:
     v.set_defaults(fn=_cmd_validate)
     inv = sub.add_parser("inverse", help="search the falls that reproduce an observed final "
                                          "posture (a case file: [sweep] prior + [observation])")
-    inv.add_argument("case", help="path to a case TOML file (e.g. configs/cases/platform_3m.toml)")
+    inv.add_argument("case", help="path to a case TOML file (e.g. configs/cases/platform_3m.toml), "
+                                  "or the name of a case shipped with fallsweep (platform_3m)")
     inv.add_argument("--budget", type=int, default=None,
                      help="simulated falls (default: the case's)")
     inv.add_argument("--method", default=None, choices=("cem", "sobol", "random", "grid"),

@@ -22,7 +22,8 @@ Sources of truth (one place each):
 * fallsweep.space - every sweepable parameter (unit, bounds, default), the spec grammar of the
   ``space`` table and the fall-mode rules; :data:`PARAMETERS`, :func:`parameter`,
   :func:`validate_space`, :func:`spec_kind` and :func:`spec_support` are re-exported here.
-* :data:`PRESETS` - named configurations read from the repository's ``configs/*.toml``.
+* :data:`PRESETS` - named configurations read from ``fallsweep/presets/*.toml``, shipped
+  inside the package (the repository's ``configs/`` links to that folder).
 
 Overrides (``--set`` on the command line) use the same dotted keys as the file::
 
@@ -93,7 +94,8 @@ from fallsweep.space import (MAX_FALLS, MODE_INACTIVE, NORMAL_SD_MARGIN, PARAMET
 
 __all__ = [
     "ConfigError", "Field", "SCHEMA", "PRESETS", "SweepConfig", "load_config", "parse_override",
-    "apply_overrides", "CONFIG_DIR", "SimulationConfig", "SubjectConfig", "EnvironmentConfig",
+    "apply_overrides", "CONFIG_DIR", "VALIDATION_DIR", "CASE_DIR", "SimulationConfig",
+    "SubjectConfig", "EnvironmentConfig",
     "keys_help", "check_name", "check_output_dir", "NAME_MAX", "MAX_CONFIG_BYTES",
     # re-exported from fallsweep.space (the parameter space lives there)
     "Param", "PARAMETERS", "PARAMETER_FAMILIES", "parameter", "validate_space", "spec_kind",
@@ -666,8 +668,25 @@ def apply_overrides(raw: Mapping, overrides=()) -> dict:
 # Files and presets
 # --------------------------------------------------------------------------------------------
 
-#: The repository's preset folder (absent in a non-editable install: PRESETS is then empty).
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+def _shipped(name: str) -> Path:
+    """A folder of data shipped inside the package (importlib.resources): ``fallsweep/NAME``.
+    A wheel installs unpacked, so the resource is a file-system Path (a zip import is not
+    supported: the native backend compiles its C source from a file too)."""
+    from importlib import resources
+
+    folder = resources.files("fallsweep").joinpath(name)
+    return folder if isinstance(folder, Path) else Path(__file__).resolve().parent / name
+
+
+#: The presets shipped inside the package, ``fallsweep/presets/*.toml``, with the validation
+#: set-ups (``validation/``) and the worked cases (``cases/``): the one copy of every file
+#: (decision K1; the repository's ``configs/`` is a link to this folder, for the examples a user
+#: copies).  Installed or in a checkout, PRESETS reads the same files.
+CONFIG_DIR = _shipped("presets")
+#: the validation set-ups (``fallsweep validate``; fallsweep.validation.table6, .suite)
+VALIDATION_DIR = CONFIG_DIR / "validation"
+#: the worked cases (``fallsweep inverse NAME`` or a path; fallsweep.inverse.case)
+CASE_DIR = CONFIG_DIR / "cases"
 
 
 _OTHER_BOMS = ((codecs.BOM_UTF32_LE, "UTF-32"), (codecs.BOM_UTF32_BE, "UTF-32"),
@@ -727,7 +746,7 @@ def _load_presets(folder: Path) -> dict[str, dict]:
     return {p.stem: _read_toml(p) for p in sorted(folder.glob("*.toml"))}
 
 
-#: Named presets: file stem of configs/*.toml -> raw config dict (validate with load_config).
+#: Named presets: file stem of CONFIG_DIR/*.toml -> raw config dict (validate with load_config).
 PRESETS: Mapping[str, dict] = MappingProxyType(_load_presets(CONFIG_DIR))
 
 
@@ -798,7 +817,7 @@ def keys_help(width: int = 96) -> str:
     """Plain-text list of the presets, every config key (with default, unit and allowed range)
     and every sweepable parameter, for ``fallsweep run --help``; generated from SCHEMA,
     PARAMETERS and PRESETS so it cannot drift from what the validator accepts."""
-    out = ["presets (fallsweep run NAME, files in configs/):"]
+    out = [f"presets (fallsweep run NAME; the files, to copy and edit, in {CONFIG_DIR}):"]
     for name in PRESETS:
         out.append(f"  {name:22s} " + textwrap.shorten(_preset_summary(name), width - 25,
                                                          placeholder=" ..."))

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fallsweep.config import SweepConfig, load_config
+from fallsweep.config import CASE_DIR, SweepConfig, load_config
 from fallsweep.errors import InputError, fail
 from fallsweep.inverse.observation import Observation, load_document
 from fallsweep.inverse.observation import _k as _key_text, _show
@@ -75,10 +75,26 @@ class Case:
     options: dict
 
 
+def _shipped_case(path):
+    """``path``, or the shipped case file of that name (CASE_DIR/NAME.toml) where ``path`` is a
+    bare name and no such file exists (an installed fallsweep has no configs/ beside it)."""
+    try:
+        if isinstance(path, str) and re.fullmatch(_NAME_RE, path) and not Path(path).exists():
+            shipped = CASE_DIR / f"{path}.toml"
+            if shipped.is_file():
+                return shipped
+    except OSError:             # a name too long for the file system: load_case says so
+        pass
+    return path
+
+
 def load_case(path) -> Case:
     """Read a case TOML file: ``name`` (default: the file stem), ``[sweep]`` (a sweep config:
     subject, environment, simulation, space = the prior), ``[observation]`` and optional
-    ``[inverse]`` (CASE_OPTIONS).  InputError with one line naming the key on bad input."""
+    ``[inverse]`` (CASE_OPTIONS).  InputError with one line naming the key on bad input.
+    ``path`` may also name a case shipped with the package (fallsweep.config.CASE_DIR, e.g.
+    ``"platform_3m"``) where no such file exists."""
+    path = _shipped_case(path)
     try:
         p = Path(path)
         data = p.read_bytes()

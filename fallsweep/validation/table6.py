@@ -14,7 +14,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "validation"
+from fallsweep.config import VALIDATION_DIR
+
+#: the validation set-ups, shipped inside the package (fallsweep/presets/validation/*.toml,
+#: the repository's configs/validation/; decision K1)
+CONFIG_DIR = VALIDATION_DIR
 
 
 @dataclass(frozen=True)
