@@ -158,3 +158,21 @@ def test_pyproject_pins_the_build_backend_and_names_the_license_by_spdx():
     backend = meta["build-system"]["requires"]
     assert len(backend) == 1 and backend[0].startswith("setuptools==")
     assert backend[0] in meta["project"]["optional-dependencies"]["test"]
+
+
+def test_a_shipped_case_loads_by_name_from_any_folder(tmp_path, monkeypatch):
+    """``fallsweep inverse platform_3m`` (and load_case) find the case shipped in the package
+    where no such file is in the working folder; a path is read as a path."""
+    from fallsweep.errors import InputError
+    from fallsweep.inverse.case import load_case
+
+    monkeypatch.chdir(tmp_path)
+    by_name = load_case("platform_3m")
+    by_path = load_case(CASE_DIR / "platform_3m.toml")
+    assert by_name.name == "platform_3m" and by_name.config.hash() == by_path.config.hash()
+    assert by_name.observation == by_path.observation
+    with pytest.raises(InputError, match="cannot read"):
+        load_case("no_such_case")
+    (tmp_path / "platform_3m").write_text("name = 'x'\n")     # a file of that name wins
+    with pytest.raises(InputError):
+        load_case("platform_3m")
