@@ -8,8 +8,8 @@ script and no external resource, so the one file is the whole exhibit.  Sections
 ``section`` with an id and a heading):
 
 1. ``inputs``: subject, scene, simulation, the observation with its uncertainties, the prior;
-2. ``model``: the seed model and its validation status (:data:`VALIDATION`, the one place of
-   those numbers, each with its source);
+2. ``model``: the seed model and its validation status (:data:`VALIDATION`, from
+   fallsweep.validation.status, the one place of those numbers, each with its source);
 3. ``method``: discrepancy, CEM refinement, ABC posterior, with this run's settings;
 4. ``modes``: the mode probabilities with a bootstrap interval and the effective sample size,
    and the fit check (best discrepancy against a chi-square quantile of the observed continuous
@@ -49,12 +49,13 @@ import os
 import tempfile
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any, Mapping
+from typing import Mapping
 
 import numpy as np
 import pandas as pd
 
 from fallsweep.results import source_revision
+from fallsweep.validation import status as _validation_status
 
 __all__ = ["write_report", "VALIDATION", "INVERSE_FILES", "SECTIONS", "SWEEP_SECTIONS",
            "mode_bootstrap", "fit_check", "BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED"]
@@ -80,80 +81,10 @@ SWEEP_SECTIONS = (("inputs", "1. Inputs"),
 BOOTSTRAP_RESAMPLES = 1000
 BOOTSTRAP_SEED = 0
 
-# --------------------------------------------------------------------------------------------
-# The validation status of the model: THE one place of these numbers.  Update them (and their
-# source) when `fallsweep validate --full` is re-run; the report states them as they are here.
-# --------------------------------------------------------------------------------------------
-VALIDATION: dict[str, Any] = {
-    "seed_model": "Pascoletti G, Catelani D, Conti P, Cianetti F, Zanetti EM (2019) "
-                  "A multibody simulation of a human fall: model creation and validation. "
-                  "Procedia Structural Integrity 24:337-348",
-    "source": "bench/RESULTS.md, sections 'Body fidelity (issue 16, first part)', 'Human "
-              "checks and falls from 6 m (issue 16)', 2026-12-16, and 'Static friction (issue "
-              "16, decision C9)' and 'Where the Table 6 error comes from', 2026-12-17; "
-              "docs/decisions.md, sections Validation (V2, V3, V5), Time stepping (T1-T7) and I7; "
-              "README.md 'Reading the numbers'",
-    "run": "fallsweep validate --full --backend native: 16 falls per scenario, 2.0 s, adaptive "
-           "step, CPU, 2026-12-17 (with the static friction of C9)",
-    "table6_source": "seed Table 6; experiment: Hajiaghamemar et al. (2015) Ann Biomed Eng "
-                     "43:2143 (Hybrid III standing falls), mean +- SD",
-    # scenario, description, experiment kN, experiment SD kN, seed model kN,
-    # fallsweep mean kN, error % of fallsweep vs experiment, within 1 SD of the experiment
-    "table6": (
-        (1, "backward, hip flexion", 22.8, 2.1, 22.9, 17.0, -25.3, False),
-        (2, "backward, no hip flexion", 14.9, 4.6, 14.83, 22.4, 50.0, False),
-        (3, "forward, knee flexion", 20.3, 3.7, 21.46, 28.9, 42.2, False),
-        (4, "forward, no knee flexion", 21.6, 6.1, 24.0, 27.3, 26.4, True),
-        (5, "lateral, left upper arm deactivated", 17.1, 2.2, 18.6, 20.3, 18.4, False),
-    ),
-    "mean_abs_error_pct": 32.5,
-    "seed_mean_abs_error_pct": 5.3,
-    "target_mean_abs_error_pct": 5.0,
-    "worst_error_pct": 50.0,
-    "seed_worst_error_pct": 11.0,
-    "tuned": "Nothing was tuned against Table 6: every scenario runs on the certified floor, the "
-             "ground contact of the 49 CFR 572.32 head drop (decision V3, which withdrew the "
-             "earlier 0.5 x floor stiffness, V1)",
-    "s5_cause": "Table 6 runs the dummy's contact (contact_tissue = \"dummy\": the head-drop law "
-                "on every segment, decision C8) on the human body's geometry and masses: no "
-                "Hybrid III preset exists yet (its inertias were not found); the chest-breadth "
-                "upper torso (A11c) brought scenario 5 from 5 to 19 kN, the chest's depth moves "
-                "the backward falls (docs/decisions.md A11c, V3); in the forward falls the "
-                "head's peak is 49-63 % above that of a free head at the same speed (the trunk's "
-                "momentum reaches it through the model's axially rigid neck), and the dummy's "
-                "segment weights and a neck fitted to its 49 CFR 572.33 corridors make the table "
-                "worse (34.4 % and 36.5 % mean abs error, decision V5)",
-    "head_drop": {"test": "49 CFR 572.32 head drop, 376 mm onto a rigid plate",
-                  "peak_g": 240.0, "corridor_g": (225.0, 275.0), "passed": True},
-    "dt_max_ms": 0.488,
-    "dt_converged": True,
-    "impact_step_us": 15.3,
-    "convergence_head_peak_pct": 0.65,
-    "convergence_hic15_pct": 2.7,
-    "convergence_final_position_m": 0.015,
-    "dt_source": "bench/RESULTS.md 'Converged stepping (issue 15)' and 'Static friction "
-                 "(issue 16, decision C9)': nine reference falls (Table 6 on the certified floor, "
-                 "the human checks, 3 m and 6 m) against fixed 15 and 7.6 us steps with "
-                 "Richardson extrapolation; head peaks within 0.65 %, HIC15 within 2.7 % (human "
-                 "sideways), final positions within 1.5 cm",
-    "old_step_low_pct": 26.0,
-    "engines": "float64 MJX and the native MuJoCo C backend take the same adaptive steps; on "
-               "256 quickstart falls float32 MJX and float64 native differ by a median 0.02 % "
-               "in head peak and 0.04 % in HIC15 (90th percentiles 0.15 % and 0.18 %), the "
-               "same posture label for every fall (README.md 'Reading the numbers', "
-               "bench/RESULTS.md 'Static friction')",
-    "open_issues": "issue 16 (the human body's trunk and limbs meet the floor through a "
-                   "soft-tissue layer fitted to hip-impact data (C8), but the passive body lands "
-                   "unlike a person: in sideways standing falls it lands on the shoulder and arm "
-                   "and the hip force is 0.85 +- 0.21 kN against 4.0 +- 1.7 kN measured in "
-                   "humans (Lim & Choi 2020); the head meets the floor at 4.14 +- 2.34 m/s "
-                   "against 2.91 +- 0.86 m/s in real falls (Choi et al. 2015; the pelvis, 1.81 "
-                   "+- 1.14 against 2.14 +- 0.63, is within 1 SD); no Hybrid III preset)",
-    "height_falls": "falls from 3 m: peak head forces 27 (step-off), 54 (toe-catch) and 82 kN "
-                    "(unbalanced; 6 m: 35, 90 and 109 kN), fatal "
-                    "by any threshold: "
-                    "the rigid-ellipsoid head has no skull compliance (bench/RESULTS.md)",
-}
+# The validation status of the model: its one place is fallsweep/validation/status.py (the
+# README's status box and validation tables are generated from it); the report states the
+# numbers as they are there.
+VALIDATION = _validation_status.VALIDATION
 
 _CSS = """
 body{font-family:"DejaVu Sans",Helvetica,Arial,sans-serif;font-size:14px;line-height:1.45;
@@ -534,7 +465,7 @@ def _model_section(cfg: Mapping | None = None) -> str:
             "declared uncertainties of the observation; it contains no term for the model's own "
             "error."]),
         _p("Source of these numbers: ", VALIDATION["source"], " (kept in "
-           "fallsweep/report.py, VALIDATION; re-run `fallsweep validate --full` to update "
+           "fallsweep/validation/status.py; re-run `fallsweep validate --full` to update "
            "them)."),
     ]
     return "".join(parts)
