@@ -22,16 +22,13 @@ from typing import Any
 
 __all__ = ["VALIDATION", "readme_blocks", "rewrite_readme", "within_1sd"]
 
-#: where the current validation run is recorded (bench/RESULTS.md sections)
-_RUN_SECTION = ("bench/RESULTS.md 'What the Table 6 and human-check gaps rest on (issue 16, "
-                "decision V6)'")
-
 VALIDATION: dict[str, Any] = {
     "seed_model": "Pascoletti G, Catelani D, Conti P, Cianetti F, Zanetti EM (2019) "
                   "A multibody simulation of a human fall: model creation and validation. "
                   "Procedia Structural Integrity 24:337-348",
-    "source": f"{_RUN_SECTION}, 2026-12-17 (the current `validate --full` run), 'Where the "
-              "Table 6 error comes from (issue 16, decision V5)' and 'Static friction (issue 16, "
+    "source": "bench/RESULTS.md, sections 'What the Table 6 and human-check gaps rest on "
+              "(issue 16, decision V6)' (the current `validate --full` run), 'Where the Table 6 "
+              "error comes from (issue 16, decision V5)' and 'Static friction (issue 16, "
               "decision C9)', 2026-12-17; docs/decisions.md, sections Validation (V2, V3, V5, "
               "V6), Time stepping (T1-T9) and I7; README.md 'Reading the numbers'",
     "date": "2026-12-17",
