@@ -84,7 +84,8 @@ from typing import Any
 from fallsweep.body.joints import DOFS, DOF_NAMES
 from fallsweep.body.segments import SEGMENTS
 from fallsweep.errors import InputError, allowed as _allowed, check_number as _check_number
-from fallsweep.errors import fail as _fail, key_text as _key_text, num as _num, plain as _plain
+from fallsweep.errors import fail as _fail, given_twice as _given_twice, key_text as _key_text
+from fallsweep.errors import num as _num, plain as _plain
 from fallsweep.errors import show as _show, suggest as _suggest
 from fallsweep.physics import scheme
 from fallsweep.space import (MAX_FALLS, MODE_INACTIVE, NORMAL_SD_MARGIN, PARAMETER_FAMILIES,
@@ -359,8 +360,23 @@ def _check_field(key: str, f: Field, v):
             if not isinstance(x, str) or x not in f.choices:
                 _fail(key, f"{_show(x)} is not allowed; allowed: {', '.join(f.choices)}"
                            f"{_suggest(str(x), f.choices)}")
+        _no_repeats(key, v)
         return tuple(v)
     raise AssertionError(f.kind)  # pragma: no cover
+
+
+def _no_repeats(key: str, names) -> None:
+    """A list of names says each once: a name listed twice, or a DoF listed with its whole
+    joint (``"lumbar"`` locks every lumbar DoF), is refused naming both places
+    (fallsweep.errors.given_twice)."""
+    for i, x in enumerate(names):
+        for j, y in enumerate(names[:i]):
+            if x == y:
+                _given_twice(f"{key}[{i}]", f"{key}[{j}]", _show(x))
+            for joint, dof in ((x, y), (y, x)):
+                if joint in _JOINT_NAMES and dof.startswith(joint + "_"):
+                    _given_twice(f"{key}[{i}]", f"{key}[{j}]",
+                                 f"{dof!r} is a DoF of the joint {joint!r}, which is listed whole")
 
 
 _NONE_STRINGS = ("none", "null")

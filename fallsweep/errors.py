@@ -7,8 +7,13 @@ Every message starts with the dotted key of what was wrong, then a colon, e.g.::
     observation.positions.head.sd_m: expected a positive number, got -0.1
 
 Raise it with :func:`fail`.  :class:`InputError` is a ValueError, so ``except ValueError``
-catches it.  A message stays one short line whatever the input: :func:`show` echoes a value
-(truncated past ``SHOW_LIMIT`` characters, an integer too long to print by its digit count),
+catches it.  An input given twice, or in two forms (a joint angle both as a flat
+``joint.<dof>_deg`` key and in a nested ``[space.joint]`` table, a locked DoF listed twice or
+with its whole joint, a landmark by its name and its alias), is refused by the one rule of
+:func:`given_twice`, naming both places: neither silently wins.
+
+A message stays one short line whatever the input: :func:`show` echoes a value (truncated
+past ``SHOW_LIMIT`` characters, an integer too long to print by its digit count),
 :func:`key_text` a key (non-printable characters escaped, truncated), and :func:`fail` escapes
 any line break left.  :func:`plain` turns an input given through the Python API into plain
 Python (NumPy scalars and arrays to numbers and lists, mappings to dicts, tuples to lists) and
@@ -23,8 +28,8 @@ import math
 from collections.abc import Mapping
 from typing import NoReturn
 
-__all__ = ["InputError", "fail", "suggest", "num", "allowed", "is_number", "check_number",
-           "show", "key_text", "plain", "SHOW_LIMIT", "MAX_DEPTH"]
+__all__ = ["InputError", "fail", "given_twice", "suggest", "num", "allowed", "is_number",
+           "check_number", "show", "key_text", "plain", "SHOW_LIMIT", "MAX_DEPTH"]
 
 #: characters of a value echoed in a message (longer ones are cut, their length said)
 SHOW_LIMIT = 60
@@ -42,6 +47,15 @@ def fail(key: str, msg: str) -> NoReturn:
     """Raise InputError ``"<key>: <msg>"`` (the key through :func:`key_text`, one line)."""
     msg = str(msg).replace("\r", "\\r").replace("\n", "\\n")
     raise InputError(f"{key_text(key)}: {msg}")
+
+
+def given_twice(key: str, other: str, how: str = "") -> NoReturn:
+    """Refuse an input given twice or in two forms: InputError ``"<key>: given twice (<how>):
+    also as <other>; give it once"`` naming both places (``key`` the second, ``other`` the
+    first).  The one rule for every such case: whichever came last would otherwise win
+    silently (a nested joint angle over the flat one)."""
+    why = f" ({how})" if how else ""
+    fail(key, f"given twice{why}: also as {key_text(other)}; give it once")
 
 
 def _cut(text: str, limit: int) -> str:

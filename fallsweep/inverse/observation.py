@@ -87,7 +87,7 @@ from typing import Any
 
 from fallsweep.body.joints import DOF_NAMES, DOFS
 from fallsweep.body.segments import SEGMENTS
-from fallsweep.errors import InputError, fail, num, suggest
+from fallsweep.errors import InputError, fail, given_twice, num, suggest
 from fallsweep.space.registry import PARAMETERS
 
 __all__ = ["Observation", "Landmark", "Measure", "Label", "HeadImpact", "FirstImpact",
@@ -492,19 +492,20 @@ class Observation:
                                 f"{', '.join(DATUMS)}")
         if not isinstance(self.note, str):
             fail(f"{pre}note", f"expected a string, got {_show(self.note)}")
-        pos = {}
+        pos, named = {}, {}
         for name, raw in _table(f"{pre}positions", self.positions).items():
             lm = _parse_landmark(f"{pre}positions.{_k(name)}", name, raw)
             if lm.segment in pos:
-                fail(f"{pre}positions.{_k(name)}", f"{lm.segment} is given twice (once by "
-                                                   f"its alias)")
-            pos[lm.segment] = lm
+                given_twice(f"{pre}positions.{_k(name)}", named[lm.segment],
+                            f"{lm.segment} by its name and its alias")
+            pos[lm.segment], named[lm.segment] = lm, f"{pre}positions.{_k(name)}"
         set_("positions", pos)
-        joints = {}
+        joints, named = {}, {}
         for name, raw in _table(f"{pre}joints", self.joints).items():
             dof = _dof(f"{pre}joints.{_k(name)}", name)
             if dof in joints:
-                fail(f"{pre}joints.{_k(name)}", f"{dof} is given twice (with and without _deg)")
+                given_twice(f"{pre}joints.{_k(name)}", named[dof], f"{dof} with and without _deg")
+            named[dof] = f"{pre}joints.{_k(name)}"
             joints[dof] = _parse_measure(f"{pre}joints.{_k(name)}", raw, "angle_deg", "sd_deg",
                                          joint_angle_bounds(dof), (SD_MIN_DEG, SD_MAX_DEG),
                                          "deg")

@@ -25,7 +25,8 @@ from collections.abc import Mapping
 from typing import Any
 
 from fallsweep.body.joints import DOF_NAMES
-from fallsweep.errors import allowed, check_number, fail, is_number, num, plain, show, suggest
+from fallsweep.errors import (allowed, check_number, fail, given_twice, is_number, num, plain,
+                              show, suggest)
 from fallsweep.space.registry import PARAMETER_FAMILIES, Param, parameter, parameter_names
 
 __all__ = ["SPEC_KEYS", "DISTS", "NORMAL_SD_MARGIN", "MAX_FALLS", "LABEL_MAX", "spec_kind",
@@ -54,16 +55,24 @@ def spec_kind(spec: Mapping) -> str:
 
 
 def flatten_space(raw) -> dict:
-    """``space.joint.<dof>_deg`` written as a nested TOML table -> flat ``joint.<dof>_deg``."""
+    """``space.joint.<dof>_deg`` written as a nested TOML table -> flat ``joint.<dof>_deg``.
+
+    A member given in both forms (``"joint.r_knee_flexion_deg"`` and the nested
+    ``[space.joint]`` table's ``r_knee_flexion_deg``) is refused, naming both
+    (fallsweep.errors.given_twice): the later one would silently win."""
     if not isinstance(raw, Mapping):
         fail("space", f"expected a table of parameter specs, got {show(raw)}")
-    out = {}
+    out, where = {}, {}
     for k, v in raw.items():
         if k in PARAMETER_FAMILIES and isinstance(v, Mapping) and not (set(v) & set(SPEC_KEYS)):
-            for sub, spec in v.items():
-                out[f"{k}.{sub}"] = spec
+            items = [(f"{k}.{sub}", spec, f"space.{k}.{sub} (in the [space.{k}] table)")
+                     for sub, spec in v.items()]
         else:
-            out[k] = v
+            items = [(k, v, f'space."{k}"' if isinstance(k, str) and "." in k else f"space.{k}")]
+        for name, spec, at in items:
+            if name in out:
+                given_twice(f"space.{name}", where[name], "flat and nested")
+            out[name], where[name] = spec, at
     return out
 
 
