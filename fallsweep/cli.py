@@ -5,6 +5,7 @@ export-mjcf; `fallsweep COMMAND --help` for each."""
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 import warnings
 
@@ -116,7 +117,10 @@ def _cmd_inverse(args) -> int:
     given = {k: getattr(args, k) for k in ("budget", "method", "seed")
              if getattr(args, k) is not None}
     opts = {**case.options, **check_options(given, "--")}
-    out = Path(args.output_dir or case.config.output_dir) / case.name
+    from fallsweep.config import check_output_dir
+    out = check_output_dir(args.output_dir or case.config.output_dir,
+                           "--output-dir" if args.output_dir else "sweep.output_dir",
+                           name=case.name) / case.name
     # before the search: a folder of another observation or config is refused at once (the
     # config the search runs: the case's prior with its nuisance parameters)
     check_destination(out, search_config(case.config, opts.get("nuisance", True)).hash(),
@@ -217,6 +221,24 @@ def _one_line_warning(show):
         else:
             show(message, category, filename, lineno, file, line)
     return one_line
+
+
+#: errors of a path the system cannot use (too long, a part too long, missing, not a folder,
+#: a loop of links, no permission, read-only): a path given on the command line or in a
+#: config, said in one line naming it (issue 37); other OSErrors keep their traceback
+_PATH_ERRNOS = frozenset(getattr(errno, n) for n in (
+    "ENAMETOOLONG", "ENOENT", "ENOTDIR", "EISDIR", "ELOOP", "EACCES", "EPERM", "EROFS",
+    "EEXIST", "EINVAL", "EILSEQ") if hasattr(errno, n))
+
+
+def _path_error(exc: OSError) -> str:
+    """``<path>: <what the system said>`` of an OSError on a path, one short line (the path cut
+    by fallsweep.errors.file_text)."""
+    from fallsweep.errors import file_text
+
+    name = file_text(exc.filename)
+    other = f" (and {file_text(exc.filename2)})" if exc.filename2 else ""
+    return f"{name}{other}: {exc.strerror or exc}"
 
 
 def _resume_hint(args, argv) -> str:
@@ -335,6 +357,11 @@ def main(argv=None) -> int:
         return 130
     except ValueError as exc:
         print(f"fallsweep: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        if exc.errno not in _PATH_ERRNOS or exc.filename is None:
+            raise
+        print(f"fallsweep: error: {_path_error(exc)}", file=sys.stderr)
         return 2
     except RuntimeError as exc:
         if type(exc).__name__ in ("ResultsError", "SweepInterrupted", "RenderError"):

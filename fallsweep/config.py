@@ -84,7 +84,8 @@ from typing import Any
 from fallsweep.body.joints import DOFS, DOF_NAMES
 from fallsweep.body.segments import SEGMENTS
 from fallsweep.errors import InputError, allowed as _allowed, check_number as _check_number
-from fallsweep.errors import fail as _fail, given_twice as _given_twice, key_text as _key_text
+from fallsweep.errors import fail as _fail, file_text as _file_text, given_twice as _given_twice
+from fallsweep.errors import key_text as _key_text
 from fallsweep.errors import num as _num, plain as _plain
 from fallsweep.errors import show as _show, suggest as _suggest
 from fallsweep.physics import scheme
@@ -717,7 +718,7 @@ def _decode(where: str, data: bytes) -> str:
 def _read_toml(path: Path) -> dict:
     """A TOML file (a config, a preset): a one-line InputError naming the file when it
     cannot be read, is larger than MAX_CONFIG_BYTES, is not UTF-8 or not TOML."""
-    where = _key_text(str(path), 300)
+    where = _file_text(path)
     try:
         with open(path, "rb") as fh:
             data = fh.read(MAX_CONFIG_BYTES + 1)
@@ -735,6 +736,20 @@ def _read_toml(path: Path) -> dict:
         _nested_error(where)
     except ValueError as exc:
         _toml_value_error(where, text, exc)
+
+
+def _path_exists(text: str) -> bool:
+    """Whether the config path ``text`` names something; a path the system cannot look up
+    (longer than a file name or path may be, a NUL byte in it) is a one-line InputError naming
+    it (cut to 300 characters), whatever its length and characters."""
+    where = _file_text(text)
+    try:
+        return Path(text).exists()
+    except OSError as exc:                   # ENAMETOOLONG, ELOOP, EACCES on a parent, ...
+        raise InputError(f"{where}: cannot read ({exc.strerror or exc}; the path has "
+                         f"{len(text)} characters)") from None
+    except ValueError as exc:                # an embedded NUL byte
+        raise InputError(f"{where}: cannot read ({exc})") from None
 
 
 def _load_presets(folder: Path) -> dict[str, dict]:
@@ -775,13 +790,14 @@ def load_config(path_or_dict, overrides=()) -> SweepConfig:
             _fail("config", "the config path is empty; give a TOML file or a preset name "
                             f"(presets: {', '.join(PRESETS) or 'none'})")
         p = Path(text)
-        if not p.exists() and text in PRESETS:
+        exists = _path_exists(text)
+        if not exists and text in PRESETS:
             raw, source = PRESETS[text], f"preset {text}"
-        elif not p.exists():
+        elif not exists:
             _fail(text, f"no such file, and no preset of that name "
                         f"(presets: {', '.join(PRESETS) or 'none'})")
         else:
-            raw, source = _read_toml(p), _key_text(text, 300)
+            raw, source = _read_toml(p), _file_text(text)
             if not raw:
                 raise InputError(f"{source}: the file is empty (no keys, only blanks or "
                                  f"comments), so nothing is swept; a config names the "

@@ -25,11 +25,12 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 from collections.abc import Mapping
 from typing import NoReturn
 
 __all__ = ["InputError", "fail", "given_twice", "suggest", "num", "allowed", "is_number",
-           "check_number", "show", "key_text", "plain", "SHOW_LIMIT", "MAX_DEPTH"]
+           "check_number", "show", "key_text", "file_text", "plain", "SHOW_LIMIT", "MAX_DEPTH"]
 
 #: characters of a value echoed in a message (longer ones are cut, their length said)
 SHOW_LIMIT = 60
@@ -83,6 +84,17 @@ def key_text(key, limit: int = KEY_LIMIT) -> str:
     if not key.isprintable():
         key = repr(key)[1:-1]
     return _cut(key, limit)
+
+
+def file_text(path, limit: int = 300) -> str:
+    """A file path as a message names it (its key): :func:`key_text` of the path, cut after
+    ``limit`` characters, so a message stays one short line whatever the path's length and
+    characters."""
+    try:
+        text = os.fsdecode(path)
+    except TypeError:
+        text = str(path)
+    return key_text(text, limit)
 
 
 def _is_numpy(v) -> bool:

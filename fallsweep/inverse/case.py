@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from fallsweep.config import SweepConfig, load_config
-from fallsweep.errors import InputError, fail
+from fallsweep.errors import InputError, fail, file_text
 from fallsweep.inverse.observation import Observation, load_document
 from fallsweep.inverse.observation import _k as _key_text, _show
 from fallsweep.space.modes import check_mode_labels  # noqa: F401  (re-exported)
@@ -83,7 +83,7 @@ def load_case(path) -> Case:
         p = Path(path)
         data = p.read_bytes()
     except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        raise InputError(f"{file_text(path)}: cannot read ({exc.strerror or exc})") from None
     except (TypeError, ValueError) as exc:       # not a path, a NUL byte in it
         raise InputError(f"{_short(path)}: cannot read ({exc})") from None
     raw = load_document(p, data, kind="TOML")

@@ -87,7 +87,7 @@ from typing import Any
 
 from fallsweep.body.joints import DOF_NAMES, DOFS
 from fallsweep.body.segments import SEGMENTS
-from fallsweep.errors import InputError, fail, given_twice, num, suggest
+from fallsweep.errors import InputError, fail, file_text, given_twice, num, suggest
 from fallsweep.space.registry import PARAMETERS
 
 __all__ = ["Observation", "Landmark", "Measure", "Label", "HeadImpact", "FirstImpact",
@@ -435,32 +435,35 @@ def load_document(path, data: bytes | None = None, kind: str | None = None) -> A
     parser's position), a JSON object that repeats a key (naming it; TOML refuses repeated
     keys itself), numbers beyond the parser's limits, nesting too deep."""
     p = Path(path)
+    where = file_text(p)
     if data is None:
         try:
             data = p.read_bytes()
         except OSError as exc:
-            raise InputError(f"{p}: cannot read ({exc.strerror or exc})") from None
+            raise InputError(f"{where}: cannot read ({exc.strerror or exc})") from None
+        except ValueError as exc:               # e.g. a NUL byte in the path
+            raise InputError(f"{where}: cannot read ({exc})") from None
     kind = kind or ("JSON" if p.suffix.lower() == ".json" else "TOML")
     is_json = kind == "JSON"
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise InputError(f"{p}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as "
+        raise InputError(f"{where}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as "
                          f"UTF-8") from None
     try:
         if is_json:
             return json.loads(text, object_pairs_hook=_no_duplicates)
         return tomllib.loads(text)
     except _DuplicateKey as exc:
-        raise InputError(f"{p}: not valid JSON (key {_show(exc.args[0], 40)} is given twice "
+        raise InputError(f"{where}: not valid JSON (key {_show(exc.args[0], 40)} is given twice "
                          f"in one object)") from None
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise InputError(f"{p}: not valid {kind} ({_clip(exc)})") from None
+        raise InputError(f"{where}: not valid {kind} ({_clip(exc)})") from None
     except RecursionError:
-        raise InputError(f"{p}: not valid {kind} (nested too deeply)") from None
+        raise InputError(f"{where}: not valid {kind} (nested too deeply)") from None
     except ValueError as exc:                   # e.g. Python's limit on integer digits
         why = "a number has more digits than allowed" if "digits" in str(exc) else _clip(exc)
-        raise InputError(f"{p}: not valid {kind} ({why})") from None
+        raise InputError(f"{where}: not valid {kind} ({why})") from None
 
 
 @dataclass(frozen=True)
@@ -546,9 +549,9 @@ class Observation:
         try:
             text = p.read_bytes()
         except OSError as exc:
-            raise InputError(f"{p}: cannot read ({exc.strerror or exc})") from None
+            raise InputError(f"{file_text(p)}: cannot read ({exc.strerror or exc})") from None
         except ValueError as exc:               # e.g. a NUL byte in the path
-            raise InputError(f"{_show(str(path))}: cannot read ({exc})") from None
+            raise InputError(f"{file_text(p)}: cannot read ({exc})") from None
         raw = load_document(p, text)
         if isinstance(raw, Mapping) and isinstance(raw.get("observation"), Mapping):
             return cls.from_dict(raw["observation"], prefix="observation.")
