@@ -52,8 +52,8 @@ What a user can rely on (issue 18):
   validated config, its hash and run.json hold the expanded path and every reader sees one
   folder; no control characters, at most 1000 characters and 255 bytes a part.  Where a run
   writes, :func:`check_output_dir` also refuses an existing non-folder (``/dev/null``), a path
-  under a file, an unwritable folder and anything in /proc, /sys or /dev (``/dev/shm`` is
-  allowed); it is not checked at load, since a recorded config is loaded on other machines.
+  under a file, an unwritable folder, the root folder ``/`` and anything in /proc, /sys or
+  /dev (``/dev/shm`` is allowed); it is not checked at load, since a recorded config is loaded on other machines.
 * At most MAX_FALLS (10^8) falls: ``n_samples``, and the rows of a grid plan.
 * Messages are one line: echoed values are cut after fallsweep.errors.SHOW_LIMIT characters
   and keys after 100, an integer too long to print is given by its digit count.
@@ -280,7 +280,8 @@ def check_output_dir(path, key: str = "output_dir", name: str | None = None) -> 
     """The folder a run is written under, checked where it is about to be created (not when
     a config is loaded: a recorded config is loaded on other machines too): the lexical
     checks of the key ``output_dir`` (``~`` expanded), then it must be a folder or be
-    creatable as one, writable, and not in /proc, /sys or /dev (/dev/shm is allowed); with
+    creatable as one, writable, not the root folder / and not in /proc, /sys or /dev
+    (/dev/shm is allowed); with
     ``name``, ``<path>/<name>`` must not be a file.  Returns the path (``~`` expanded, not
     resolved).  InputError naming ``key``."""
     text = _check_path_text(key, os.fspath(path) if isinstance(path, os.PathLike) else path)
@@ -288,6 +289,10 @@ def check_output_dir(path, key: str = "output_dir", name: str | None = None) -> 
     if p.exists() and not p.is_dir():
         _fail(key, f"{_show(text)} exists and is not a folder")
     real = os.path.realpath(p)
+    if real == "/":
+        via = " (it resolves to /)" if text.rstrip("/") else ""
+        _fail(key, f"{_show(text)} is the root of the file system{via}: a run is not written "
+                   "into it; give a folder of your own, e.g. results")
     for top in _SYSTEM_DIRS:
         inside = real == top or real.startswith(top + "/")
         if inside and not any(real == ok or real.startswith(ok + "/") for ok in _SYSTEM_OK):

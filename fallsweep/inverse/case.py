@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fallsweep.config import SweepConfig, load_config
+from fallsweep.config import SCHEMA, SweepConfig, load_config
 from fallsweep.errors import InputError, fail, file_text
 from fallsweep.inverse.observation import Observation, load_document
 from fallsweep.inverse.observation import _k as _key_text, _show
@@ -147,8 +147,8 @@ def check_options(opts: Mapping, prefix: str = "") -> dict:
         if out.get(k) is not None:
             out[k] = check_int(prefix + k, out[k], 1,
                                {"budget": MAX_BUDGET, "batch_size": MAX_BATCH}.get(k))
-    if out.get("seed") is not None:
-        out["seed"] = check_int(prefix + "seed", out["seed"], lo=0)
+    if out.get("seed") is not None:      # the sweep config's seed bounds (a 64-bit seed)
+        out["seed"] = check_int(prefix + "seed", out["seed"], *SCHEMA["seed"].bounds)
     m = out.get("method")
     if m is not None and (not isinstance(m, str) or m not in METHODS):
         fail(f"{prefix}method", f"{_short(m)} is not allowed; allowed: {', '.join(METHODS)}")
@@ -156,8 +156,13 @@ def check_options(opts: Mapping, prefix: str = "") -> dict:
         fail(f"{prefix}unknown_facing",
              f"expected true or false, got {_short(out['unknown_facing'])}")
     if out.get("elite_fraction") is not None:
-        out["elite_fraction"] = check_fraction(prefix + "elite_fraction", out["elite_fraction"],
-                                               closed_top=False)
+        out["elite_fraction"] = ef = check_fraction(prefix + "elite_fraction",
+                                                    out["elite_fraction"], closed_top=False)
+        b = out.get("budget")
+        if b is not None and out.get("method", "cem") in ("cem", None) and ef * b <= 1:
+            fail(f"{prefix}elite_fraction", f"{ef:g} keeps fewer than two of the {b} falls of "
+                 f"{prefix}budget (ceil({ef:g} x {b}) = {math.ceil(ef * b)}), and the CEM "
+                 f"refits its proposal from them; allowed: above 1/budget = {1 / b:.3g}")
     if out.get("accept_fraction") is not None:
         out["accept_fraction"] = check_fraction(prefix + "accept_fraction",
                                                 out["accept_fraction"])

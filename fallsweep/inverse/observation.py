@@ -65,7 +65,13 @@ measure (the limits are module constants):
 * joint angles within the DoF's range of motion (the seed set, fallsweep.body.joints) widened
   by JOINT_ROM_MARGIN_DEG (30 deg) on each side (the hard stops are compliant, a final angle
   can pass them a little; 4000 deg is a typo);
-* ``head_impact.threshold_N`` up to THRESHOLD_MAX_N (1 MN).
+* ``head_impact.threshold_N`` from THRESHOLD_MIN_N (10 N) to THRESHOLD_MAX_N (1 MN): a head
+  lying on the floor presses on it with its weight, 11 N for the lightest body the registry
+  allows (20 kg) and about 43 N at 75 kg, so a lower threshold is met by a head at rest and
+  tells no impact from none.
+
+A table key given as None (``{"head_impact": None}`` through the Python API) is refused: it
+would silently observe nothing; leave the key out instead.
 
 A JSON file that repeats a key in one object is refused, naming the key (TOML refuses it
 itself); files are read as UTF-8 (a byte-order mark is allowed).
@@ -93,7 +99,8 @@ from fallsweep.space.registry import PARAMETERS
 __all__ = ["Observation", "Landmark", "Measure", "Label", "HeadImpact", "FirstImpact",
            "LANDMARK_ALIASES", "OBSERVABLE_LABELS", "FLOOR_TOLERANCE_M", "DEFAULT_CONFIDENCE",
            "POSITION_LIMIT_M", "MAX_HEIGHT_M", "SD_MIN_M", "SD_MAX_M", "SD_MIN_DEG", "SD_MAX_DEG",
-           "JOINT_ROM_MARGIN_DEG", "THRESHOLD_MAX_N", "joint_angle_bounds", "load_document",
+           "JOINT_ROM_MARGIN_DEG", "THRESHOLD_MAX_N", "THRESHOLD_MIN_N", "joint_angle_bounds",
+           "load_document",
            "mirror_segment",
            "mirror_dof"]
 
@@ -118,6 +125,9 @@ SD_MIN_DEG, SD_MAX_DEG = 0.1, 180.0
 JOINT_ROM_MARGIN_DEG = 30.0
 #: largest head-impact threshold (N); the model's hardest head impacts are near 1e5 N
 THRESHOLD_MAX_N = 1e6
+#: smallest head-impact threshold (N): below the weight of the lightest head the registry
+#: allows (a 20 kg body's 1.1 kg head, 11 N), a head lying still exceeds it
+THRESHOLD_MIN_N = 10.0
 #: confidence of a label given as a bare string
 DEFAULT_CONFIDENCE = 0.9
 DATUMS = ("world", "platform_edge")
@@ -389,8 +399,12 @@ def _parse_head_impact(key: str, raw) -> HeadImpact:
     if "threshold_N" not in raw:
         fail(f"{key}.threshold_N", "missing: the peak head force that counts as an impact")
     conf = _confidence(f"{key}.confidence", raw.get("confidence", DEFAULT_CONFIDENCE), 2)
-    return HeadImpact(p, _positive(f"{key}.threshold_N", raw["threshold_N"], None,
-                                   THRESHOLD_MAX_N, "N"), conf)
+    t = _positive(f"{key}.threshold_N", raw["threshold_N"], None, THRESHOLD_MAX_N, "N")
+    if t < THRESHOLD_MIN_N:
+        fail(f"{key}.threshold_N", f"{num(t)} N is below the allowed {num(THRESHOLD_MIN_N)} to "
+                                   f"{num(THRESHOLD_MAX_N)} N: a head lying still on the floor "
+                                   f"presses harder than that, so it tells no impact")
+    return HeadImpact(p, t, conf)
 
 
 def _parse_first_impact(key: str, raw) -> FirstImpact:
@@ -539,6 +553,10 @@ class Observation:
         raw = _table(prefix.rstrip(".") or "observation", raw)
         _keys(prefix.rstrip("."), raw, ("positions", "label", "joints", "landing", "head_impact",
                                         "first_impact", "datum", "note"))
+        for k, v in raw.items():
+            if v is None:                        # the Python API: None would drop the item
+                fail(f"{prefix}{k}", f"is None (null): not an observation; leave {k} out when "
+                                     f"it was not observed")
         return cls(**{k: raw[k] for k in raw}, _prefix=prefix)
 
     @classmethod
