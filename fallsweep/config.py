@@ -92,6 +92,7 @@ from fallsweep.physics import scheme
 from fallsweep.space import (MAX_FALLS, MODE_INACTIVE, NORMAL_SD_MARGIN, PARAMETER_FAMILIES,
                              PARAMETERS, Param, check_value, flatten_space, parameter, spec_kind,
                              spec_support, validate_space)
+from fallsweep.space.scene import check_scene
 
 __all__ = [
     "ConfigError", "Field", "SCHEMA", "PRESETS", "SweepConfig", "load_config", "parse_override",
@@ -500,8 +501,8 @@ def _validate(raw: Mapping, source: str | None = None) -> SweepConfig:
     elif not flatten_space(raw["space"]):
         _fail("space", f"the table is empty, so nothing is swept; {_NOTHING_SWEPT}")
     _check_step(secs["simulation"])
-    space = validate_space(raw.get("space", {}), top["plan"], secs["simulation"]["rom_set"],
-                           secs["simulation"]["duration_s"])
+    space = validate_space(raw.get("space", {}), top["plan"], secs["simulation"]["rom_set"])
+    check_scene(secs["simulation"], secs["subject"], secs["environment"], space)
     return SweepConfig(
         **top, **{s: _SECTIONS[s](**v) for s, v in secs.items()},
         space=MappingProxyType({k: _freeze(v) for k, v in space.items()}))

@@ -129,6 +129,7 @@ Result: standing whole-body CoM at 0.570 H (male) and 0.556 H (female), against 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -139,7 +140,7 @@ import pandas as pd
 from fallsweep.body.segments import JOINTS, PARENT, SEGMENTS
 
 __all__ = [
-    "Subject", "segment_table", "joint_centres", "COLUMNS",
+    "Subject", "segment_table", "joint_centres", "standing_ellipsoids", "COLUMNS",
     "DE_LEVA", "DE_LEVA_REFERENCE", "DRILLIS_CONTINI", "DENSITY_KG_M3", "HYBRID_III_5F_LB",
     "HEAD_SHARE",
     "OC_FRACTION_BELOW_VERTEX", "SHOULDER_INSET_H", "BELL_HJC_Y_PW", "PELVIS_WIDTH_H",
@@ -498,6 +499,20 @@ def segment_table(subject: Subject) -> pd.DataFrame:
             cols[name] = arr[:, j] + 0.0   # + 0.0 turns -0.0 into 0.0
     df = pd.DataFrame(cols, index=pd.Index(list(SEGMENTS), name="segment"))
     return df[list(COLUMNS)]
+
+
+@functools.lru_cache(maxsize=256)
+def standing_ellipsoids(subject: Subject) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(prox, ell, semi): (15, 3) arrays, segments in SEGMENTS order, of the standing body (the
+    columns ``prox_*``, ``ell_*``, ``semi_*`` of :func:`segment_table`, without building the
+    table: the scene check poses many bodies, fallsweep.body.pose).  Read-only."""
+    if not isinstance(subject, Subject):
+        raise TypeError(f"standing_ellipsoids expects a Subject, got {type(subject).__name__}")
+    data = _build(subject.stature_m, subject.mass_kg, subject.sex)
+    out = tuple(np.stack([data[s][k] for s in SEGMENTS]) + 0.0 for k in ("prox", "ell", "semi"))
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 def joint_centres(subject: Subject) -> dict[str, np.ndarray]:

@@ -11,6 +11,12 @@ sets whose contact with an ellipsoid it computes exactly in JAX (fallsweep.physi
 
 Every dimension is a traced, sweepable number; a feature is switched off by its flag (0.0/1.0)
 so one compiled program serves scenes with and without it.
+
+How deep each set reaches into the body's contact ellipsoids at the start of a fall (NumPy,
+the same support-function geometry as fallsweep.physics.contact): :func:`wall_depth`,
+:func:`railing_depth`; with :func:`railing_in_platform` for the bar against the slab.  A set is
+clear of the start when it reaches at most SCENE_TOL_M into every ellipsoid; the scene check
+(fallsweep.scene) refuses the scenes where it does not.
 """
 
 from __future__ import annotations
@@ -18,7 +24,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+import numpy as np
+
 from .contacts import ENVIRONMENT_CONTACT, ContactLaw
+
+#: how far an environment body may reach into a contact ellipsoid of the body at its start and
+#: still be clear of it (m): above the static sink of a standing body on the rigid law of its
+#: feet (0.3 mm, fallsweep.body.contacts), far below any overlap that is not a contact
+#: (docs/decisions.md S6)
+SCENE_TOL_M = 1e-3
 
 
 class SceneParams(NamedTuple):
@@ -75,3 +89,48 @@ class Environment:
             railing_on=float(self.railing is not None),
             railing_x_m=float(rx), railing_z_m=float(rz), railing_radius_m=float(rr),
         )
+
+
+# --------------------------------------------------------------------------------------------
+# How deep the scene's sets reach into the body (NumPy; fallsweep.body.pose.StartPose)
+# --------------------------------------------------------------------------------------------
+
+#: directions of the full circle in the x-z plane on which the railing's depth is taken
+#: (0.25 deg apart: below 1e-5 m of error for segment-sized ellipsoids)
+_RAIL_DIRS = np.linspace(0.0, 2 * np.pi, 1440, endpoint=False)
+
+
+def wall_depth(pose, wall_x_m: float) -> np.ndarray:
+    """(n, 15) how far the wall, the half-space x >= wall_x_m, reaches into each ellipsoid of
+    ``pose`` (fallsweep.body.pose.StartPose); <= 0: clear of it by that much."""
+    return pose.support((1.0, 0.0, 0.0)) - float(wall_x_m)
+
+
+def railing_depth(pose, railing) -> np.ndarray:
+    """(n, 15) how far the railing, a cylinder along y through (x, z) of radius r, reaches into
+    each ellipsoid of ``pose``: min over directions u of the x-z plane of h_E(u) - u.(x, z) + r
+    (the penetration depth of two convex sets, fallsweep.physics.contact); -inf where their
+    bounding boxes are apart (clear)."""
+    x, z, r = (float(v) for v in railing)
+    hx, hz = pose.support((1.0, 0.0, 0.0)), pose.support((0.0, 0.0, 1.0))
+    lx, lz = -pose.support((-1.0, 0.0, 0.0)), -pose.support((0.0, 0.0, -1.0))
+    out = np.full(hx.shape, -np.inf)
+    near = np.nonzero((hx >= x - r) & (lx <= x + r) & (hz >= z - r) & (lz <= z + r))
+    u = np.stack([np.cos(_RAIL_DIRS), np.zeros_like(_RAIL_DIRS), np.sin(_RAIL_DIRS)], -1)
+    disc = u[:, 0] * x + u[:, 2] * z - r                          # (d,) -h_disc(-u)
+    for k in range(0, len(near[0]), 256):                          # 256 ellipsoids at a time
+        i, g = near[0][k:k + 256], near[1][k:k + 256]
+        c, R, a = pose.centre[i, g], pose.rot[i, g], pose.semi[i, g]
+        local = np.einsum("dj,mji->mdi", u, R)                     # R^T u, (m, d, 3)
+        h = c @ u.T + np.sqrt(np.einsum("mdi,mi->md", local ** 2, a ** 2))
+        out[i, g] = np.min(h - disc, axis=1)
+    return out
+
+
+def railing_in_platform(railing, height_m: float, edge_x_m: float) -> float:
+    """How far the railing's bar reaches into the platform, the quarter-space {x <= edge,
+    z <= height} (m; <= 0: clear of it)."""
+    x, z, r = (float(v) for v in railing)
+    if x <= edge_x_m and z <= height_m:                  # its axis inside the slab
+        return r + min(edge_x_m - x, height_m - z)
+    return r - float(np.hypot(max(x - edge_x_m, 0.0), max(z - height_m, 0.0)))

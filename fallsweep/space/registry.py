@@ -10,7 +10,8 @@ that switches the parameter off gives it, fallsweep.space.modes).  :data:`DEFAUL
 them for the parameters whose default is the registry's own; the others take theirs from the
 config (``default_from``: the scene's platform, the subject) or act only as a label (``mode``).
 
-Pure Python (stdlib + the pure-Python DoF and segment tables).
+Pure Python (stdlib + the pure-Python DoF and segment tables, the scene's tolerance of
+fallsweep.body.environment).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from fallsweep.body.environment import SCENE_TOL_M
 from fallsweep.body.joints import DOFS, DOF_NAMES
 from fallsweep.body.segments import SEGMENTS
 
@@ -54,8 +56,9 @@ def _p(name, unit, lo, hi, doc, default=0.0, **kw) -> Param:
 
 #: The fixed sweepable parameters (the joint./drive. families are in PARAMETER_FAMILIES).
 PARAMETERS: dict[str, Param] = {p.name: p for p in (
-    _p("root_height_offset_m", "m", -0.5, 2.0,
-       "vertical offset of the whole body from standing on its support (>0 starts airborne)"),
+    _p("root_height_offset_m", "m", -SCENE_TOL_M, 2.0,
+       "vertical offset of the whole body from standing on its support (>0 starts airborne; "
+       "at most 1 mm below it: lower, the body would start inside its support)"),
     _p("pitch_deg", "deg", -180, 180,
        "initial rotation of the whole body about world y (right-hand rule: + leans it "
        "forward, toward +x)"),

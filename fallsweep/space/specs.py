@@ -206,14 +206,14 @@ def spec_support(spec: Mapping, p: Param) -> tuple[float, float]:
     return tuple(spec["range"])
 
 
-def validate_space(raw, plan: str = "random", rom_set: str = "seed",
-                   duration_s: float | None = None) -> dict[str, dict]:
+def validate_space(raw, plan: str = "random", rom_set: str = "seed") -> dict[str, dict]:
     """Validate a ``space`` table; returns {parameter name: canonical spec} in the given order.
 
     Canonical specs: {"value": v}, {"values": [...]}, {"grid": [lo, hi, n]},
     {"dist": "uniform", "range": [lo, hi]}, {"dist": "normal", "mean": m, "sd": s},
-    {"dist": "truncnormal", "mean": m, "sd": s, "range": [lo, hi]}.  With ``duration_s``,
-    push onsets and set-up motions must end before the simulation does.  NumPy numbers and
+    {"dist": "truncnormal", "mean": m, "sd": s, "range": [lo, hi]}.  What the specs say
+    together with the scene (timings against simulation.duration_s, the body at its start) is
+    fallsweep.space.scene's check, run by fallsweep.config.  NumPy numbers and
     arrays are taken as Python numbers and lists (fallsweep.errors.plain).  A grid plan may
     have at most MAX_FALLS rows.
     """
@@ -237,11 +237,6 @@ def validate_space(raw, plan: str = "random", rom_set: str = "seed",
         if plan == "grid" and kind in DISTS:
             fail(key, f"dist = \"{kind}\" cannot be sampled by plan = \"grid\"; "
                       "use values or grid = [lo, hi, n]")
-        if duration_s is not None and name in ("push_t0_s", "drive_duration_s"):
-            lo, hi = spec_support(c, p)
-            if hi >= duration_s:
-                fail(key, f"{num(hi)} s is not before the end of the simulation "
-                          f"(simulation.duration_s = {num(duration_s)} s)")
         out[name] = c
     if plan == "grid":
         sizes = [1 if spec_kind(c) == "fixed" else len(c["values"]) if "values" in c
