@@ -34,11 +34,13 @@ from fallsweep.config import SCHEMA, SweepConfig, load_config
 from fallsweep.errors import InputError, fail, file_text
 from fallsweep.inverse.observation import Observation, load_document
 from fallsweep.inverse.observation import _k as _key_text, _show
-from fallsweep.space.modes import check_mode_labels  # noqa: F401  (re-exported)
+from fallsweep.space.modes import check_mode_labels, inactive_in
+from fallsweep.space.scene import check_datum
+from fallsweep.space.specs import spec_kind
 
 __all__ = ["Case", "load_case", "check_options", "CASE_KEYS", "CASE_OPTIONS", "METHODS",
            "MAX_BUDGET", "MAX_BATCH",
-           "check_int", "check_fraction", "check_mode_labels", "resolve_config",
+           "check_int", "check_fraction", "check_mode_labels", "check_search", "resolve_config",
            "resolve_observation"]
 
 #: search methods (fallsweep.inverse.proposal describes them)
@@ -110,6 +112,7 @@ def load_case(path) -> Case:
         raise InputError(f"sweep.{exc}") from None
     check_mode_labels(cfg.space, "sweep.space.mode")
     obs = Observation.from_dict(raw["observation"], prefix="observation.")
+    check_search(cfg, obs, "sweep.", "observation.")
     opts = dict(CASE_OPTIONS)
     given = raw.get("inverse", {})
     if not isinstance(given, Mapping):
@@ -120,6 +123,30 @@ def load_case(path) -> Case:
                  f"unknown option; allowed: {', '.join(CASE_OPTIONS)}")
         opts[k] = v
     return Case(name, cfg, obs, check_options(opts, "inverse."))
+
+
+def check_search(cfg: SweepConfig, obs: Observation, sweep: str = "",
+                 observation: str = "") -> None:
+    """What an inverse search is asked must have an answer (issue 37), checked on the user's
+    prior before the search adds its nuisance parameters (they are the search's own, so they
+    never make a prior that sweeps nothing searchable): the prior varies something besides
+    the ``mode`` label, or its modes switch off parameters it gives (then the modes' falls
+    differ); the observation's datum is in the scene (fallsweep.space.scene.check_datum).
+    ``sweep`` / ``observation``: the key prefixes (``sweep.`` and ``observation.`` in a case
+    file)."""
+    swept = [k for k, v in cfg.space.items() if spec_kind(v) != "fixed" and k != "mode"]
+    modes = cfg.space.get("mode", {}).get("values") or ()
+    differ = len({tuple(sorted(set(inactive_in(m)) & set(cfg.space))) for m in modes}) > 1
+    if not swept and not differ:
+        what = ("names no parameter" if not cfg.space else
+                "varies only the mode label, which changes no fall here" if modes else
+                "gives fixed values only")
+        fail(f"{sweep}space", f"nothing is swept: the prior {what}; an inverse search needs at "
+                              f"least one parameter with a range, distribution, values or grid "
+                              f"(the nuisance parameters it adds do not count)")
+    d = cfg.to_dict()
+    check_datum(obs.datum, d["environment"], d["space"], f"{observation}datum",
+                f"{sweep}environment")
 
 
 def check_int(key, v, lo=1, hi=None) -> int:

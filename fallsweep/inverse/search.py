@@ -67,11 +67,11 @@ from fallsweep import space as space_mod
 from fallsweep.config import SweepConfig
 from fallsweep.engine import GPU_CHUNK_MAX, Engine
 from fallsweep.scenario import Scenario
-from fallsweep.errors import InputError, fail
+from fallsweep.errors import InputError
 from fallsweep.inverse.discrepancy import discrepancy
 from fallsweep.inverse.case import (CASE_KEYS, CASE_OPTIONS, METHODS, Case, check_int,
-                                    check_mode_labels, check_options, load_case, resolve_config,
-                                    resolve_observation)
+                                    check_mode_labels, check_options, check_search, load_case,
+                                    resolve_config, resolve_observation)
 from fallsweep.inverse.posterior import (ESS_TARGET, FLAGGED_STATUS, MIN_ACCEPTED, QUANTILES,
                                          abc_posterior, credible_intervals, fit_check,
                                          likelihood_posterior, mode_evidence, rank_candidates,
@@ -435,6 +435,7 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     obs = resolve_observation(observation)
     cfg = resolve_config(space, config)
     check_mode_labels(cfg.space, "space.mode")     # a near-miss of walk_off/push/jump: refused
+    check_search(cfg, obs)          # the user's prior sweeps something (before the nuisance)
     o = check_options(dict(budget=budget, method=method, seed=seed, top_k=top_k,
                            unknown_facing=unknown_facing, batch_size=batch_size, rounds=rounds,
                            elite_fraction=elite_fraction, accept_fraction=accept_fraction,
@@ -448,9 +449,6 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     rom = cfg.simulation.rom_set
     specs = {k: dict(v) for k, v in cfg.space.items()}
     marginals = [Marginal.of(k, v, rom) for k, v in specs.items() if spec_kind(v) != "fixed"]
-    if not marginals:
-        fail("space", "nothing is swept; the prior needs at least one parameter with a "
-                      "range, distribution, values or grid")
 
     if method == "cem":
         n_rounds = MAX_ROUNDS if rounds is None else check_int("rounds", rounds)
