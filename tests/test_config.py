@@ -126,8 +126,9 @@ def test_override_semantics():
     assert c.to_dict()["space"]["joint.r_hip_flexion_deg"] == {
         "dist": "truncnormal", "mean": 10.0, "sd": 5.0, "range": [-10.0, 40.0]}
     assert dict(c.space["joint.l_hip_flexion_deg"]) == {"value": 5.0}
-    # unset an optional key, set a bare string
-    c = load_config("walk_off_ledge", ["environment.platform_height_m=none", "name=abc"])
+    # unset an optional key, set a bare string (balcony: its falls need no platform; the
+    # walk-off preset's edge exits do, issue 37)
+    c = load_config("balcony", ["environment.platform_height_m=none", "name=abc"])
     assert c.environment.platform_height_m is None and c.name == "abc"
     assert parse_override("space.mode=slip") == ("space.mode", "slip")
     assert parse_override("a=[1, 2]") == ("a", [1, 2])

@@ -112,8 +112,12 @@ def valid_spec(rng, name, rom_set, plan, duration):
             return rng.choice(labels)
         return {"values": rng.sample(labels, rng.randint(1, min(4, len(labels))))}
     lo, hi = p.lo, p.hi
-    if name in ("push_t0_s", "drive_duration_s"):
-        hi = min(hi, duration * 0.9)
+    if name in ("push_t0_s", "push_duration_s"):         # the push ends by the end (issue 37)
+        hi = min(hi, duration * 0.45)
+    if name == "drive_duration_s":
+        lo, hi = duration * 0.01, min(hi, duration * 0.9)  # a drive that acts, and ends
+    if name == "platform_edge_x_m":                     # under the body whatever its pose
+        lo = SAFE_EDGE_M
     kinds = ["fixed", "values", "grid"] + (["range", "normal", "truncnormal"] if plan != "grid"
                                             else [])
     kind = rng.choice(kinds)
@@ -143,6 +147,47 @@ def valid_name(rng):
     return (first + rest)[:100]
 
 
+#: x beyond which nothing of the body reaches at its start in any pose (stature <= 2.2 m)
+BODY_REACH_M = 2.3
+#: a platform edge this far out is under every start pose (issue 37: the edge is under the body)
+SAFE_EDGE_M = BODY_REACH_M
+#: what poses the body besides its size: a valid scene keeps walls, railings, platform edges
+#: and contact-less segments clear of every such pose
+POSING = ("pitch_deg", "roll_deg", "yaw_deg", "edge_exit")
+
+
+def _upright(space: dict) -> bool:
+    """Whether every fall starts standing straight (no orientation, joint angle or exit)."""
+    return not any(n in POSING or n.startswith("joint.") for n in space)
+
+
+def valid_scene(rng, space: dict, duration: float) -> dict:
+    """An environment every start pose of ``space`` stands clear of (issue 37): the platform
+    under the body, a wall and railing ahead of it, contact on what it stands on."""
+    upright = _upright(space)
+    env: dict = {}
+    # the standing body's front: at most 0.902 m (the 1 m, 200 kg body's lower torso)
+    near = 1.0 if upright else BODY_REACH_M
+    exits = "edge_exit" in space
+    if rng.random() < .5 or exits or "platform_edge_x_m" in space:
+        env = {"platform_height_m": _in(rng, 0, 100, True)}
+    if env or "platform_height_m" in space:          # its feet reach back at most 0.19 m
+        env["platform_edge_x_m"] = _in(rng, 0.0 if upright else SAFE_EDGE_M, 10)
+    if rng.random() < .3:
+        env["wall_x_m"] = _in(rng, near, 50)
+    if rng.random() < .3:
+        r = _in(rng, 0, 1, True)
+        edge = (10.0 if "platform_edge_x_m" in space else env["platform_edge_x_m"]) \
+            if "platform_edge_x_m" in env or "platform_edge_x_m" in space else -100.0
+        env["railing"] = [_in(rng, max(near, edge) + r + 0.01, 100), _in(rng, r, 100), r]
+    if rng.random() < .3 and upright:
+        env["no_contact_segments"] = rng.sample([s for s in SEGMENTS if not s.endswith("_foot")]
+                                                + ["r_foot"], 2)
+    if rng.random() < .2 and not exits and "platform_edge_x_m" not in space:
+        env["platform_height_m"] = "none"
+    return env
+
+
 def valid_config(rng) -> dict:
     raw: dict = {}
     plan = rng.choice(["random", "sobol", "lhs", "grid"])
@@ -164,24 +209,24 @@ def valid_config(rng) -> dict:
     raw["simulation"] = {"duration_s": duration, "rom_set": rom_set}
     if rng.random() < .3:
         raw["simulation"]["dt_s"] = rng.choice([2.5e-4, 5e-4, 1e-3])
-    if rng.random() < .3:
-        raw["simulation"]["locked_dofs"] = rng.sample(DOF_NAMES, 2) + ["lumbar"]
     if rng.random() < .5:
         raw["subject"] = {"stature_m": _in(rng, 1.0, 2.2), "mass_kg": _in(rng, 20, 200),
                           "sex": rng.choice(["male", "female"])}
-    if rng.random() < .5:
-        env = {"platform_height_m": _in(rng, 0, 100, True), "platform_edge_x_m": _in(rng, -10, 10)}
-        if rng.random() < .3:
-            env["wall_x_m"] = _in(rng, -50, 50)
-        if rng.random() < .3:
-            env["railing"] = [_in(rng, -100, 100), _in(rng, -100, 100), _in(rng, 0, 1, True)]
-        if rng.random() < .3:
-            env["no_contact_segments"] = rng.sample(SEGMENTS, 2)
-        if rng.random() < .2:
-            env["platform_height_m"] = "none"
-        raw["environment"] = env
     names = rng.sample(sorted(ALL_NAMES), rng.randint(1, 6))
+    # what a parameter needs (issue 37): a drive its target and its duration
+    if "drive_duration_s" in names and not any(n.startswith("drive.") for n in names):
+        names.append("drive." + rng.choice(DOF_NAMES) + "_deg")
+    if any(n.startswith("drive.") for n in names) and "drive_duration_s" not in names:
+        names.append("drive_duration_s")
     raw["space"] = {n: valid_spec(rng, n, rom_set, plan, duration) for n in names}
+    if rng.random() < .3:                      # each DoF once, none driven (issue 37)
+        driven = {n[len("drive."):-len("_deg")] for n in names if n.startswith("drive.")}
+        free = [d for d in DOF_NAMES if d not in driven and not d.startswith("lumbar")]
+        raw["simulation"]["locked_dofs"] = rng.sample(free, 2) + (
+            [] if any(d.startswith("lumbar") for d in driven) else ["lumbar"])
+    env = valid_scene(rng, raw["space"], duration)
+    if env:
+        raw["environment"] = env
     return raw
 
 
@@ -208,8 +253,11 @@ VALID_OVERRIDES = [
     lambda r: f"name={valid_name(r)}", lambda r: "chunk_size=auto",
     lambda r: f"space.push_force_N.range=[{r.uniform(0, 100)!r}, {r.uniform(200, 900)!r}]",
     lambda r: f"space.joint.r_knee_flexion_deg={r.uniform(0, 100)!r}",
-    lambda r: "environment.platform_height_m=none", lambda r: "space.mode=slip",
-    lambda r: f"environment.wall_x_m={r.uniform(-5, 5)!r}", lambda r: "simulation.rom_set=seed",
+    lambda r: "environment.railing=none", lambda r: "space.mode=slip",
+    lambda r: f"environment.platform_edge_x_m={r.uniform(BODY_REACH_M, 10)!r}",
+    # clear of every preset's start poses (issue 37: a wall through the body is refused)
+    lambda r: f"environment.wall_x_m={r.uniform(BODY_REACH_M, 5)!r}",
+    lambda r: "simulation.rom_set=seed",
     lambda r: f"space.pitch_deg={{dist = 'truncnormal', mean = 1, sd = 2, range = [-3, 8]}}",
 ]
 
