@@ -29,7 +29,8 @@ import numpy as np
 import pytest
 
 from fallsweep import space
-from fallsweep.body.joints import DOF_NAMES
+from fallsweep.body.anthropometry import Subject, segment_table
+from fallsweep.body.joints import DOF_NAMES, DOFS
 from fallsweep.body.segments import SEGMENTS
 from fallsweep.config import (PRESETS, SCHEMA, Field, _wants_text, check_output_dir,
                               load_config, parse_override)
@@ -683,6 +684,259 @@ def test_fuzz_configs_overrides_files_and_the_run_command(tmp_path, monkeypatch,
     assert t.counts["nonsense"] >= 4000 and t.counts["valid"] >= 1500
 
 
+# --------------------------------------------------------------------------------------------
+# impossible scenes (issue 37): every value in range, together a scene or timeline that cannot
+# exist; each generator gives (raw config, the key the one-line error must start with)
+# --------------------------------------------------------------------------------------------
+
+#: parameters that neither move the body at its start nor time anything
+INERT = {"push_force_N": (0, 20000), "vx_mps": (-10, 10), "wy_radps": (-20, 20),
+         "friction": (0, 2), "ground_stiffness_scale": (0.1, 10)}
+
+
+def _inert_base(rng, duration=None) -> dict:
+    """A config of random settings and inert swept parameters (the scene is added to it)."""
+    raw = {"plan": rng.choice(["random", "sobol", "lhs"]), "n_samples": rng.randint(1, 4000),
+           "seed": rng.randint(0, 2 ** 63 - 1), "backend": rng.choice(["mjx", "native"]),
+           "simulation": {"duration_s": duration or rng.choice([0.5, 1.0, 3.0]),
+                          "rom_set": rng.choice(["seed", "restricted"])},
+           "subject": {"stature_m": _in(rng, 1.0, 2.2), "mass_kg": _in(rng, 20, 200),
+                       "sex": rng.choice(["male", "female"])},
+           "space": {}}
+    for name in rng.sample(sorted(INERT), rng.randint(1, 3)):
+        a, b = sorted(_in(rng, *INERT[name]) for _ in range(2))
+        raw["space"][name] = {"range": [a, b + 1e-3]} if rng.random() < .6 else a
+    if rng.random() < .3:
+        raw["space"]["mode"] = rng.choice(["slip", "backward", {"values": ["slip", "trip"]}])
+    return raw
+
+
+def _ranged(rng, lo, hi, cut=None):
+    """A fixed value in [lo, hi], or a range whose upper end is in [lo, hi] (its lower end below,
+    down to ``cut``): either way the spec reaches [lo, hi]."""
+    v = _in(rng, lo, hi)
+    if rng.random() < .5 or cut is None or cut >= v:
+        return v
+    return {"range": [_in(rng, cut, v - 1e-6), v]}
+
+
+def scene_wall_in_body(rng):
+    raw = _inert_base(rng)          # the toes of the smallest body reach x = 0.0987 m
+    raw["environment"] = {"wall_x_m": _in(rng, -50, 0.08)}
+    if rng.random() < .3:
+        raw["space"]["stature_m"] = {"range": sorted([_in(rng, 1.0, 2.2), _in(rng, 1.0, 2.2)])}
+    return raw, "environment.wall_x_m"
+
+
+def scene_wall_in_lean(rng):
+    raw = _inert_base(rng)          # a lean of 60+ deg puts a 1.5 m body's head beyond 1.2 m
+    raw["subject"]["stature_m"] = _in(rng, 1.5, 2.2)
+    raw["environment"] = {"wall_x_m": _in(rng, 0.3, 1.1)}
+    raw["space"]["pitch_deg"] = {"range": [_in(rng, -10, 10), _in(rng, 60, 90)]}
+    return raw, "environment.wall_x_m"
+
+
+def scene_wall_in_arm(rng):
+    raw = _inert_base(rng)          # an arm raised forward reaches 0.6 m and more
+    raw["subject"].update(stature_m=_in(rng, 1.5, 2.2), mass_kg=_in(rng, 50, 100))
+    raw["environment"] = {"wall_x_m": _in(rng, 0.35, 0.5)}
+    side = rng.choice("rl")
+    raw["space"][f"joint.{side}_shoulder_flexion_deg"] = _ranged(rng, 90, 120, cut=-50)
+    return raw, "environment.wall_x_m"
+
+
+def scene_railing_below_floor(rng):
+    raw = _inert_base(rng)
+    r = _in(rng, 0.005, 1.0)
+    raw["environment"] = {"railing": [_in(rng, -100, 100), _in(rng, -100, r - 0.002), r]}
+    return raw, "environment.railing"
+
+
+def scene_railing_in_body(rng):
+    raw = _inert_base(rng)          # a bar along y through the legs or trunk (x = 0)
+    h = raw["subject"]["stature_m"]
+    raw["environment"] = {"railing": [_in(rng, -0.03, 0.03), h * _in(rng, 0.35, 0.75),
+                                      _in(rng, 0.01, 0.1)]}
+    return raw, "environment.railing"
+
+
+def scene_railing_in_platform(rng):
+    raw = _inert_base(rng)
+    h, e, r = _in(rng, 0.5, 100), _in(rng, 0.0, 10), _in(rng, 0.01, 0.2)
+    raw["environment"] = {"platform_height_m": h, "platform_edge_x_m": e,
+                          "railing": [_in(rng, -100, e - 0.2), _in(rng, r, h - r - 0.01), r]}
+    return raw, "environment.railing"
+
+
+def scene_edge_behind(rng):
+    raw = _inert_base(rng)          # the heels of the largest body reach back to -0.082 m
+    raw["environment"] = {"platform_height_m": _in(rng, 0, 100, True)}
+    if rng.random() < .5:
+        raw["environment"]["platform_edge_x_m"] = _in(rng, -10, -0.2)
+        return raw, "environment.platform_edge_x_m"
+    raw["space"]["platform_edge_x_m"] = {"range": [_in(rng, -10, -0.2), _in(rng, 0, 10)]}
+    return raw, "space.platform_edge_x_m"
+
+
+def scene_needs_a_platform(rng):
+    raw = _inert_base(rng)
+    if rng.random() < .5:
+        raw["space"]["platform_edge_x_m"] = {"range": sorted([_in(rng, -10, 10), _in(rng, -10, 10)])}
+        return raw, "space.platform_edge_x_m"
+    raw["space"]["edge_exit"] = rng.choice(["step_off", "toe_catch",
+                                            {"values": ["none", "step_off"]}])
+    return raw, "space.edge_exit"
+
+
+def scene_push_after_the_end(rng):
+    d = rng.choice([0.5, 1.0, 3.0])
+    raw = _inert_base(rng, d)
+    t0 = _in(rng, 0, 0.9 * d)
+    raw["space"].update(push_t0_s=t0, push_duration_s=_ranged(rng, d - t0 + 0.01, 5, cut=0))
+    return raw, "space.push_duration_s"
+
+
+def scene_push_onset_late(rng):
+    d = rng.choice([0.5, 1.0, 3.0])
+    raw = _inert_base(rng, d)
+    raw["space"]["push_t0_s"] = _ranged(rng, d, 30, cut=0)
+    return raw, "space.push_t0_s"
+
+
+def scene_drive(rng):
+    d = rng.choice([0.5, 1.0, 3.0])
+    raw = _inert_base(rng, d)
+    dof = rng.choice(DOF_NAMES)
+    p = parameter(f"drive.{dof}_deg")
+    target = _ranged(rng, p.lo, p.hi, cut=None)
+    kind = rng.randrange(3)
+    if kind == 0:                   # a drive with no target
+        raw["space"]["drive_duration_s"] = _ranged(rng, 0.01, 0.9 * d, cut=0)
+        return raw, "space.drive_duration_s"
+    raw["space"][f"drive.{dof}_deg"] = target
+    if kind == 1:                   # a target with no drive
+        return raw, f"space.drive.{dof}_deg"
+    joint = next(x.joint for x in DOFS if x.name == dof)
+    raw["space"]["drive_duration_s"] = _in(rng, 0.01, 0.9 * d)
+    raw["simulation"]["locked_dofs"] = [rng.choice([dof, joint])]
+    return raw, f"space.drive.{dof}_deg"            # driven and locked
+
+
+def scene_no_contact(rng):
+    raw = _inert_base(rng)          # standing on feet without contact, or no contact at all
+    if rng.random() < .3:
+        segs = rng.sample(SEGMENTS, len(SEGMENTS))
+    else:
+        segs = ["r_foot", "l_foot"] + rng.sample([s for s in SEGMENTS if "foot" not in s],
+                                                 rng.randint(0, 5))
+        rng.shuffle(segs)
+    raw["environment"] = {"no_contact_segments": segs}
+    if rng.random() < .5:
+        raw["environment"]["platform_height_m"] = _in(rng, 0, 100, True)
+    return raw, "environment.no_contact_segments"
+
+
+def scene_given_twice(rng):
+    raw = _inert_base(rng)
+    kind = rng.randrange(3)
+    if kind == 0:                   # a joint angle flat and nested
+        dof = rng.choice(DOF_NAMES)
+        p = parameter(f"joint.{dof}_deg")
+        raw["space"][f"joint.{dof}_deg"] = _in(rng, p.lo, p.hi)
+        raw["space"]["joint"] = {f"{dof}_deg": {"range": [p.lo, p.hi]}}
+        if rng.random() < .5:       # the nested table first
+            raw["space"] = {"joint": raw["space"].pop("joint"), **raw["space"]}
+        return raw, f"space.joint.{dof}_deg"
+    if kind == 1:                   # a DoF locked twice, or with its joint
+        dof = rng.choice(DOF_NAMES)
+        joint = next(x.joint for x in DOFS if x.name == dof)
+        locked = [dof, rng.choice([dof, joint])]
+        rng.shuffle(locked)
+        others = [d for d in DOF_NAMES if not d.startswith(joint)]
+        raw["simulation"]["locked_dofs"] = rng.sample(others, rng.randint(0, 2)) + locked
+        return raw, "simulation.locked_dofs["
+    seg = rng.choice([s for s in SEGMENTS if "foot" not in s])
+    raw["environment"] = {"no_contact_segments": [seg, seg]}
+    return raw, "environment.no_contact_segments["
+
+
+def scene_sunk(rng):
+    raw = _inert_base(rng)
+    raw["space"]["root_height_offset_m"] = (
+        _in(rng, -0.5, -0.0011) if rng.random() < .5 else
+        {"range": [_in(rng, -0.5, -0.0011), _in(rng, 0, 2)]})
+    return raw, "space.root_height_offset_m"
+
+
+IMPOSSIBLE_SCENES = [scene_wall_in_body, scene_wall_in_lean, scene_wall_in_arm,
+                     scene_railing_below_floor, scene_railing_in_body, scene_railing_in_platform,
+                     scene_edge_behind, scene_needs_a_platform, scene_push_after_the_end,
+                     scene_push_onset_late, scene_drive, scene_no_contact, scene_given_twice,
+                     scene_sunk]
+
+
+def near_miss_scene(rng) -> dict:
+    """A possible scene close to an impossible one: a wall, a railing above the head or a
+    platform edge just clear of the standing body, from the segment table's own extents
+    (fallsweep.body.anthropometry), not from the scene check's poses."""
+    raw = _inert_base(rng)
+    s = raw["subject"]
+    t = segment_table(Subject(s["stature_m"], s["mass_kg"], s["sex"]))
+    gap = math.exp(rng.uniform(math.log(0.002), math.log(1.0)))
+    kind = rng.randrange(3)
+    if kind == 0:
+        raw["environment"] = {"wall_x_m": float((t.ell_x_m + t.semi_x_m).max()) + gap}
+    elif kind == 1:
+        r = _in(rng, 0.005, 0.2)
+        top = float((t.ell_z_m + t.semi_z_m).max())
+        raw["environment"] = {"railing": [_in(rng, -0.3, 0.3), top + r + gap, r]}
+    else:
+        feet = t.loc[["r_foot", "l_foot"]]
+        raw["environment"] = {"platform_height_m": _in(rng, 0, 100, True),
+                              "platform_edge_x_m": float((feet.ell_x_m - feet.semi_x_m).min())
+                              + gap}
+    return raw
+
+
+def test_fuzz_impossible_scenes(tmp_path, monkeypatch, cli_without_engine):
+    """Issue 37: generated combinations of in-range values that make scenes or timelines that
+    cannot exist (a wall, railing or platform edge against the body at its start, pushes past
+    the end, drives without targets, contact-less support, keys given twice), as dicts, TOML
+    files and ``fallsweep run`` command lines: each a one-line error starting with the key it
+    names; none accepted, no traceback; near misses (just clear of the body) all accepted."""
+    monkeypatch.chdir(tmp_path)
+    rng = random.Random(SEED + 37)
+    t = Tally()
+    for i in range(2800):
+        gen = IMPOSSIBLE_SCENES[i % len(IMPOSSIBLE_SCENES)]
+        raw, starts = gen(rng)
+        nonsense(t, f"{gen.__name__}: {short(raw)}", lambda: validate(numpyfy(raw, rng)), starts)
+        flat_and_nested = "joint" in raw["space"]
+        if i % 4 == 0 and not flat_and_nested:         # the same as a file (a TOML writer
+            p = tmp_path / f"scene{i}.toml"               # can't give both forms of a key)
+            p.write_text(to_toml(raw, rng))
+            nonsense(t, f"{gen.__name__} (file): {short(raw)}", lambda: validate(p), starts)
+        if i % 20 == 0 and not flat_and_nested:
+            p = tmp_path / f"cli{i}.toml"
+            p.write_text(to_toml({**raw, "backend": "native"}, rng))
+            t.counts["cli"] += 1
+            nonsense(t, f"{gen.__name__} (cli): {short(raw)}", lambda: cli_without_engine(
+                ["run", str(p), "--quiet", "--output-dir", str(tmp_path / "out")]), starts)
+    # the flat and nested forms in one file (a [space.joint] table beside a quoted key)
+    for i in range(50):
+        dof = rng.choice(DOF_NAMES)
+        p = tmp_path / f"twice{i}.toml"
+        p.write_text(f'[space]\n"joint.{dof}_deg" = 1.0\n[space.joint]\n{dof}_deg = 2.0\n')
+        nonsense(t, f"twice (file) {dof}", lambda: validate(p), f"space.joint.{dof}_deg")
+    for i in range(600):
+        raw = near_miss_scene(rng)
+        valid(t, f"near miss {short(raw)}", lambda: validate(raw))
+    print(f"\nimpossible scenes: {t.counts}")
+    assert not (t.tracebacks or t.accepted_nonsense or t.refused_valid or t.bad_messages), \
+        t.report()
+    assert t.counts["nonsense"] >= 3000 and t.counts["valid"] >= 600
+
+
 def test_the_generators_make_what_they_claim():
     """Guards on the fuzz itself: valid configs sample, nonsense generators are nonsense by
     construction (spot checks of the trickiest ones), the TOML writer round-trips."""
@@ -698,3 +952,24 @@ def test_the_generators_make_what_they_claim():
         pairs, _ = grid_explosion(rng)
         assert math.prod(v["grid"][2] for k, v in pairs[1:]) > MAX_FALLS
     assert parse_override("space.mode=slip") == ("space.mode", "slip")
+    # the impossible scenes are impossible by the segment table's own extents (issue 37)
+    tables = [segment_table(Subject(h, m, s)) for h in (1.0, 1.5, 2.2) for m in (20, 75, 200)
+              for s in ("male", "female")]
+    toes = min(float((t.ell_x_m + t.semi_x_m).max()) for t in tables)
+    heels = min(float((t.ell_x_m - t.semi_x_m)[["r_foot", "l_foot"]].min()) for t in tables)
+    assert toes > 0.08 + 0.01 and heels > -0.2 + 0.01           # wall_in_body, edge_behind
+    assert max(float((t.ell_x_m + t.semi_x_m).max()) for t in tables) < 1.0   # valid_scene
+    for _ in range(200):
+        raw, _ = scene_wall_in_body(rng)
+        assert raw["environment"]["wall_x_m"] <= 0.08
+        raw, _ = scene_railing_below_floor(rng)
+        x, z, r = raw["environment"]["railing"]
+        assert z - r < -1e-3
+        raw, _ = scene_push_after_the_end(rng)
+        dur = raw["space"]["push_duration_s"]
+        end = raw["space"]["push_t0_s"] + (dur["range"][1] if isinstance(dur, dict) else dur)
+        assert end > raw["simulation"]["duration_s"]
+        raw = valid_config(rng)
+        env = raw.get("environment", {})
+        if env.get("wall_x_m") is not None and not _upright(raw["space"]):
+            assert env["wall_x_m"] >= BODY_REACH_M
