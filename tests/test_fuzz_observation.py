@@ -12,7 +12,10 @@ removed, a landmark or DoF given twice (alias, ``_deg``); valid changes with val
 inside the bounds (NumPy scalars among them).  Files: the same as JSON and TOML, plus
 duplicate JSON keys, truncation, UTF-16, NUL bytes, a byte-order mark and random byte flips.
 Case files: observation changes, bad [inverse] options, mode labels that look like a mode
-rule's (walk_off, push, jump) but are not, bad names and tables."""
+rule's (walk_off, push, jump) but are not, bad names and tables.  Issue 37: head-impact
+thresholds below a resting head's weight, items given as None, search seeds beyond 2^63 - 1,
+elite fractions that keep fewer than two falls, priors that sweep nothing (no space, fixed
+values, mode labels alone) and a platform-edge datum in a scene without a platform."""
 
 import json
 import math
@@ -28,7 +31,8 @@ from fallsweep.errors import InputError
 from fallsweep.inverse.case import MAX_BATCH, MAX_BUDGET, load_case
 from fallsweep.inverse.observation import (LANDMARK_ALIASES, MAX_HEIGHT_M, OBSERVABLE_LABELS,
                                            POSITION_LIMIT_M, SD_MAX_DEG, SD_MAX_M, SD_MIN_DEG,
-                                           SD_MIN_M, THRESHOLD_MAX_N, Observation,
+                                           SD_MIN_M, THRESHOLD_MAX_N, THRESHOLD_MIN_N,
+                                           Observation,
                                            joint_angle_bounds)
 
 SEED = 18
@@ -81,7 +85,9 @@ BAD = {
               "prone\n", True],
     "conf5": NOT_A_NUMBER + [0, 1, 1.0, 1.5, -0.1, 0.2, 0.1],
     "bool": ["yes", "true", 1, 0, None, [], 1.0],
-    "thr": NOT_A_NUMBER + [0, -1.0, THRESHOLD_MAX_N * 1.01, 1e300],
+    "thr": NOT_A_NUMBER + [0, -1.0, THRESHOLD_MAX_N * 1.01, 1e300,
+                           # below a resting head's weight (issue 37)
+                           1e-300, 5e-324, 1.0, THRESHOLD_MIN_N * 0.999],
     "conf2": NOT_A_NUMBER + [0.5, 0.3, 1.0, 0],
     "seg": ["tail", "", 3, None, "HEAD", ["head"], "head\n", "pelvis ", True],
     "conf15": NOT_A_NUMBER + [1 / 15, 0.05, 1],
@@ -144,8 +150,7 @@ def bad_observation(rng: random.Random):
         bad = rng.choice([5, 1.5, True, [1, 2], ["x"]] +
                          ([] if path[0] in ("label", "first_impact") and len(path) == 1
                           else ["text"]) +
-                         ([None] if len(path) == 2 or path[0] in ("positions", "joints",
-                                                                  "landing") else []))
+                         [None])                  # None drops nothing silently (issue 37)
         _get(raw, path)[path[-1]] = bad
         return raw, ".".join(path)
     if kind == "unknown_key":
@@ -203,7 +208,7 @@ def _valid_value(rng: random.Random, leaf: str):
     elif leaf == "sd_list":
         return [math.exp(rng.uniform(math.log(SD_MIN_M), math.log(SD_MAX_M))) for _ in "xyz"]
     elif leaf == "thr":
-        v = rng.uniform(1.0, THRESHOLD_MAX_N)
+        v = rng.uniform(THRESHOLD_MIN_N, THRESHOLD_MAX_N)
     elif leaf.startswith("conf"):
         k = {"conf5": 5, "conf2": 2, "conf15": 15}[leaf]
         v = rng.uniform(1 / k + 1e-3, 1 - 1e-3)
@@ -442,10 +447,11 @@ BAD_OPTIONS = {
     "batch_size": [0, MAX_BATCH + 1, "4", 2.0],
     "rounds": [0, 2.5, "2"],
     "top_k": [0, -3, "10"],
-    "seed": [-1, 1.5, "0", True],
+    "seed": [-1, 1.5, "0", True, 2 ** 63, 2 ** 70],
     "method": ["anneal", "", 1, "CEM", ["cem"]],
     "unknown_facing": [1, "yes", 0, "true"],
-    "elite_fraction": [0, 1, 1.5, -0.2, math.nan, "0.2"],
+    "elite_fraction": [0, 1, 1.5, -0.2, math.nan, "0.2",
+                       1e-9, 0.01, 1 / 64],       # fewer than two of the 64 falls (issue 37)
     "accept_fraction": [0, 1.01, math.nan, math.inf, "0.2"],
     "accept_threshold": [-1, math.nan, math.inf, "0", True, -10 ** 400],
 }
@@ -497,7 +503,8 @@ def test_fuzzed_case_files(tmp_path):
     for i in range(N_CASES):
         sweep, obs, opts, top = _deep(SWEEP), _deep(BASE), dict(OPTIONS), {}
         kind = rng.choices(["obs", "option", "unknown_option", "mode", "name", "tables", "space",
-                            "good", "good_mode", "file"], [25, 18, 4, 15, 6, 5, 4, 12, 8, 3])[0]
+                            "prior", "datum", "good", "good_mode", "good_datum", "file"],
+                           [25, 18, 4, 15, 6, 5, 4, 8, 4, 12, 8, 3, 3])[0]
         field, good, data = None, False, None
         if kind == "obs":
             o, f = bad_observation(rng)
@@ -550,11 +557,33 @@ def test_fuzzed_case_files(tmp_path):
             else:
                 sweep["space"]["vx_mps"] = {"range": [0.0, 99.0]}
                 field = "sweep.space.vx_mps.range"
+        elif kind == "prior":           # a prior that sweeps nothing (issue 37)
+            sweep["space"] = rng.choice([
+                None, {"mode": "push"}, {"vx_mps": 0.5},
+                {"vx_mps": 0.5, "pitch_deg": 2.0, "mode": rng.choice(GOOD_MODES)},
+                {"mode": {"values": rng.sample(GOOD_MODES, 3)}},
+                {"mode": {"values": ["slip", "trip"]}, "push_force_N": 300.0}])
+            if sweep["space"] is None:
+                del sweep["space"]
+            field = "sweep.space"
+        elif kind == "datum":           # x from a platform edge the scene does not have
+            del sweep["environment"]
+            obs["datum"] = "platform_edge"
+            field = "observation.datum"
+        elif kind == "good_datum":
+            obs["datum"] = "platform_edge"
+            if rng.random() < .5:               # the platform swept, not set
+                del sweep["environment"]
+                sweep["space"]["platform_height_m"] = {"range": [0.5, 3.0]}
+            good = True
         elif kind == "good":
             obs, _ = valid_observation(rng)
             good = True
         elif kind == "good_mode":
             sweep["space"]["mode"] = {"values": rng.sample(GOOD_MODES, 3)}
+            if rng.random() < .3:               # modes alone, whose rules make falls differ
+                sweep["space"] = {"mode": {"values": ["walk_off", "push"]},
+                                  "push_force_N": 300.0}
             good = True
         else:
             text = case_text(sweep, obs, opts)
