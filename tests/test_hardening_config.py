@@ -3,7 +3,12 @@ one-line error naming the key (or the file) and what is allowed; NumPy values ar
 
 Classes (the issue's numbering): 1 ``~`` in output_dir, 2 nothing swept, 5 unsafe names and
 paths, 6 size limits, 7 encodings and messages, 13 NumPy values.  The chunk-by-chunk sampler of
-class 6 is tested bit for bit in test_space.py; the fuzz test is test_fuzz_config.py."""
+class 6 is tested bit for bit in test_space.py; the fuzz test is test_fuzz_config.py.
+
+Issue 37 (the last section): scenes that cannot exist (a wall, railing or platform edge
+against the body at its start, contact-less support, timelines past the end, drives without
+targets), keys given twice or in two forms, the root folder as output_dir and paths of any
+length; the geometry is tested in test_scene.py."""
 
 import codecs
 import os
@@ -16,7 +21,8 @@ import pytest
 from fallsweep import space
 from fallsweep.config import (CONFIG_DIR, NAME_MAX, PRESETS, ConfigError, check_name,
                               check_output_dir, load_config)
-from fallsweep.errors import InputError, show
+from fallsweep.body.segments import SEGMENTS
+from fallsweep.errors import InputError, key_text, show
 
 GOOD = 'name = "t"\n[space]\npush_force_N = { range = [100.0, 500.0] }\n'
 
@@ -378,3 +384,121 @@ def test_numpy_numbers_and_arrays_are_numbers():
         load_config({"space": {"pitch_deg": {"range": np.zeros(3)}}})
     with pytest.raises(ConfigError, match=r"^space\.pitch_deg: a list needs a key"):
         load_config({"space": {"pitch_deg": np.zeros(2)}})
+
+
+# --------------------------------------------------------------------------------------------
+# Issue 37: scenes that cannot exist, keys given twice, paths of any length
+# --------------------------------------------------------------------------------------------
+
+PUSH = {"push_force_N": {"range": [100.0, 300.0]}}
+SCENES = [
+    # geometry against the body at its start (its toes reach x = 0.19 m at 1.75 m)
+    ({"environment": {"wall_x_m": 0.0}}, "environment.wall_x_m", "into the body at its start"),
+    ({"environment": {"wall_x_m": 0.05}}, "environment.wall_x_m", "allowed from 0.19"),
+    ({"environment": {"wall_x_m": -0.05}}, "environment.wall_x_m", "r_foot reaches x = 0.19"),
+    ({"environment": {"wall_x_m": 0.6}, "space": {"pitch_deg": {"range": [0.0, 30.0]}}},
+     "environment.wall_x_m", "with space.pitch_deg = 30"),
+    ({"environment": {"wall_x_m": 0.4},
+      "space": {"joint.r_shoulder_flexion_deg": {"range": [0.0, 120.0]}}},
+     "environment.wall_x_m", "space.joint.r_shoulder_flexion_deg = 120"),
+    ({"environment": {"railing": [1.0, -0.5, 0.05]}}, "environment.railing", "below the floor"),
+    ({"environment": {"railing": [0.0, 1.0, 0.05]}}, "environment.railing",
+     "deep through lower_torso"),
+    ({"environment": {"platform_height_m": 2.0, "railing": [-1.0, 1.5, 0.05]}},
+     "environment.railing", "inside the platform"),
+    ({"environment": {"platform_height_m": 2.0, "platform_edge_x_m": -0.5}},
+     "environment.platform_edge_x_m", "behind the body at its start"),
+    ({"environment": {"platform_height_m": 2.0},
+      "space": {"platform_edge_x_m": {"range": [-1.0, 0.3]}}},
+     "space.platform_edge_x_m", "behind the body"),
+    ({"space": {"platform_edge_x_m": {"range": [0.0, 0.3]}}}, "space.platform_edge_x_m",
+     "a platform the scene does not have"),
+    ({"space": {"edge_exit": "step_off"}}, "space.edge_exit", "a platform the scene does not"),
+    ({"space": {"root_height_offset_m": -0.3}}, "space.root_height_offset_m",
+     "below the allowed -0.001 to 2 m"),
+    # contact with the environment
+    ({"environment": {"no_contact_segments": list(SEGMENTS)}},
+     "environment.no_contact_segments", "lists every segment"),
+    ({"environment": {"no_contact_segments": ["l_foot", "r_foot"]}},
+     "environment.no_contact_segments", "carry the body at its start"),
+    # timelines inside [0, duration_s)
+    ({"simulation": {"duration_s": 1.0}, "space": {"push_t0_s": 0.5, "push_duration_s": 3.0}},
+     "space.push_duration_s", "ends at 3.5 s, after the end of the simulation"),
+    ({"simulation": {"duration_s": 1.0}, "space": {"push_t0_s": 1.0}}, "space.push_t0_s",
+     "not before the end"),
+    ({"space": {"drive_duration_s": 0.3}}, "space.drive_duration_s", "no target"),
+    ({"space": {"drive.r_hip_flexion_deg": 30.0}}, "space.drive.r_hip_flexion_deg",
+     "no space.drive_duration_s"),
+    ({"simulation": {"locked_dofs": ["r_hip"]},
+      "space": {"drive.r_hip_flexion_deg": 30.0, "drive_duration_s": 0.2}},
+     "space.drive.r_hip_flexion_deg", "locked_dofs holds"),
+    # given twice or in two forms: both places named
+    ({"space": {"joint.r_knee_flexion_deg": 10.0, "joint": {"r_knee_flexion_deg": 20.0}}},
+     "space.joint.r_knee_flexion_deg", 'given twice (flat and nested): also as '
+                                       'space."joint.r_knee_flexion_deg"'),
+    ({"simulation": {"locked_dofs": ["lumbar", "r_knee_flexion", "lumbar"]}},
+     "simulation.locked_dofs[2]", "also as simulation.locked_dofs[0]"),
+    ({"simulation": {"locked_dofs": ["lumbar_flexion", "lumbar"]}},
+     "simulation.locked_dofs[1]", "a DoF of the joint 'lumbar'"),
+    ({"environment": {"no_contact_segments": ["head", "head"]}},
+     "environment.no_contact_segments[1]", "also as environment.no_contact_segments[0]"),
+]
+
+
+@pytest.mark.parametrize("raw,key,words", SCENES, ids=[f"{s[1]}-{i}" for i, s in
+                                                       enumerate(SCENES)])
+def test_scenes_that_cannot_exist_are_refused(raw, key, words):
+    raw = {**raw, "space": {**PUSH, **raw.get("space", {})}}
+    with pytest.raises(ConfigError) as exc:
+        load_config(raw)
+    one_line(exc, key + ": ", words)
+
+
+def test_possible_scenes_near_the_impossible_ones_load():
+    """Just clear of the body: a wall ahead of the toes, a railing above the head or in front
+    of a balcony's edge, a platform edge ahead of the heels, a push that ends at the end, one
+    foot without contact, a lean away from the wall; every shipped config (above)."""
+    for raw in ({"environment": {"wall_x_m": 0.2}},
+                {"environment": {"railing": [0.0, 1.86, 0.05]}},
+                {"environment": {"platform_height_m": 2.0, "platform_edge_x_m": 0.5,
+                                 "railing": [0.56, 3.0, 0.03]}},
+                {"environment": {"platform_height_m": 2.0, "platform_edge_x_m": -0.05}},
+                {"simulation": {"duration_s": 1.0}, "space": {"push_t0_s": 0.8,
+                                                              "push_duration_s": 0.2}},
+                {"environment": {"no_contact_segments": ["r_foot"]}},
+                {"environment": {"wall_x_m": 0.6}, "space": {"pitch_deg": {"range": [-30, 5]}}},
+                {"environment": {"platform_height_m": 2.0, "platform_edge_x_m": -0.5},
+                 "space": {"edge_exit": "step_off", "start_velocity": "stance"}}):
+        load_config({**raw, "space": {**PUSH, **raw.get("space", {})}})
+
+
+def test_an_impossible_scene_runs_nothing_and_writes_nothing(tmp_path, capsys):
+    from fallsweep import cli
+
+    p = write(tmp_path, 'name = "wall"\n[environment]\nwall_x_m = 0.05\n[space]\n'
+                        'push_force_N = { range = [100.0, 300.0] }\n')
+    out = tmp_path / "out"
+    assert cli.main(["run", str(p), "--backend", "native", "--output-dir", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("fallsweep: error: environment.wall_x_m: ")
+    assert not out.exists()
+
+
+def test_the_root_folder_is_not_an_output_dir(tmp_path):
+    for where in ("/", "//", "/tmp/.."):
+        with pytest.raises(ConfigError) as exc:
+            check_output_dir(where)
+        one_line(exc, "output_dir: ", "the root of the file system")
+
+
+@pytest.mark.parametrize("path", ["x" * 5000, "/tmp/" + "é" * 300 + "/c.toml",
+                                  "/tmp/" + "a/" * 3000 + "c.toml", "\udcff" * 300])
+def test_paths_of_any_length_and_characters_are_one_line_errors(path, capsys):
+    from fallsweep import cli
+
+    with pytest.raises(ConfigError) as exc:
+        load_config(path)
+    one_line(exc, key_text(path)[:20], "cannot read" if len(path) > 250 else "no such file")
+    assert cli.main(["run", path]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and len(err) < 600 and "Traceback" not in err

@@ -5,7 +5,12 @@ and recorded config are those of the run it re-simulates.
 
 The engine runs here are cheap: two falls from a 50 m platform for 1 s on each backend, in
 the chunk shape of tests/test_replay.py (chunks of 4, a platform scene: the same compiled MJX
-program), and a native inverse search of 8 falls of 0.3 s."""
+program), and a native inverse search of 8 falls of 0.3 s.
+
+Issue 37 (the last section): a prior that sweeps nothing is refused before the nuisance
+parameters are added (case files, the CLI, inverse_search; nothing simulated), a
+platform-edge datum needs a platform, search seeds and elite fractions that mean nothing,
+head-impact thresholds below a resting head and items given as None."""
 
 import json
 import math
@@ -414,3 +419,97 @@ def test_json_observation_round_trip_keeps_bounds(tmp_path):
     p.write_text(json.dumps(obs.to_dict()))
     assert Observation.from_file(p) == obs
     assert math.isclose(obs.joints["r_knee_flexion"].value, 40.0)
+
+
+# --------------------------------------------------------------------------------------------
+# Issue 37: a prior that sweeps nothing, a datum the scene lacks, meaningless search options
+# --------------------------------------------------------------------------------------------
+
+NOTHING = ('[sweep]\nbackend = "native"\n[sweep.simulation]\nduration_s = 0.3\nSPACE'
+           '[observation]\nlabel = "supine"\n[inverse]\nbudget = 8\n')
+
+
+@pytest.mark.parametrize("space,what", [
+    ("", "names no parameter"),
+    ('[sweep.space]\nmode = "push"\npush_force_N = 300.0\n', "gives fixed values only"),
+    ('[sweep.space]\nmode = { values = ["walk_off", "push"] }\n', "varies only the mode label"),
+])
+def test_a_prior_that_sweeps_nothing_is_refused_before_the_nuisance(tmp_path, monkeypatch,
+                                                                    capsys, space, what):
+    """Issue 37's regression: the check ran after the nuisance parameters (stature, mass,
+    friction, stiffness) were added, so a case with no [space] ranges searched 8 falls of a
+    standing body.  Refused by load_case, the CLI and inverse_search, and nothing simulated."""
+    from fallsweep import cli
+
+    def boom(*a, **k):                                   # pragma: no cover - must not run
+        raise AssertionError("simulated a prior that sweeps nothing")
+
+    monkeypatch.setattr(S, "evaluate", boom)
+    monkeypatch.setattr(S, "_engine", boom)
+    p = tmp_path / "case.toml"
+    p.write_text(NOTHING.replace("SPACE", space))
+    msg = one_line_error(lambda: load_case(p), "sweep.space: nothing is swept")
+    assert what in msg
+    assert cli.main(["inverse", str(p), "--output-dir", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err == f"fallsweep: error: {msg}\n" and not (tmp_path / "out").exists()
+    scene = {"backend": "native", "simulation": {"duration_s": 0.3}}
+    if space:
+        import tomllib
+        scene["space"] = tomllib.loads(space)["sweep"]["space"]
+    msg = one_line_error(lambda: S.inverse_search({"label": "supine"}, scene, budget=8),
+                         "space: nothing is swept")
+    assert what in msg
+
+
+def test_a_prior_whose_modes_make_different_falls_is_searchable(tmp_path):
+    p = tmp_path / "case.toml"
+    p.write_text(NOTHING.replace("SPACE", '[sweep.space]\nmode = { values = ["walk_off", '
+                                          '"push"] }\npush_force_N = 300.0\n'))
+    assert dict(load_case(p).config.space["mode"]) == {"values": ("walk_off", "push")}
+
+
+def test_a_platform_edge_datum_needs_a_platform(tmp_path):
+    p = tmp_path / "case.toml"
+    base = '[sweep.space]\npitch_deg = { range = [0.0, 5.0] }\n[observation]\n' \
+           'datum = "platform_edge"\nlabel = "supine"\n'
+    p.write_text(base)
+    one_line_error(lambda: load_case(p), "observation.datum: 'platform_edge' measures x "
+                                         "from the platform's front edge, but the scene has "
+                                         "no platform (sweep.environment.platform_height_m")
+    one_line_error(lambda: S.inverse_search({"label": "supine", "datum": "platform_edge"},
+                                            {"space": {"pitch_deg": {"range": [0, 5]}}},
+                                            budget=8), "datum: 'platform_edge'")
+    p.write_text('[sweep.environment]\nplatform_height_m = 3.0\n' + base)
+    assert load_case(p).observation.datum == "platform_edge"
+
+
+@pytest.mark.parametrize("option,value,words", [
+    ("seed", 2 ** 70, "exceeds the allowed maximum 9223372036854775807"),
+    ("seed", 2 ** 63, "exceeds the allowed maximum"),
+    ("elite_fraction", 1e-9, "keeps fewer than two of the 8 falls"),
+    ("elite_fraction", 0.125, "keeps fewer than two"),          # ceil(0.125 x 8) = 1
+])
+def test_meaningless_search_options_are_refused(tmp_path, option, value, words):
+    p = tmp_path / "case.toml"
+    p.write_text(NOTHING.replace("SPACE", '[sweep.space]\npitch_deg = { range = [0, 5] }\n')
+                 + f"{option} = {value}\n")
+    msg = one_line_error(lambda: load_case(p), f"inverse.{option}: ")
+    assert words in msg
+    p.write_text(NOTHING.replace("SPACE", '[sweep.space]\npitch_deg = { range = [0, 5] }\n')
+                 + "elite_fraction = 0.13\n")                 # ceil(0.13 x 8) = 2: kept
+    assert load_case(p).options["elite_fraction"] == 0.13
+
+
+def test_head_impact_thresholds_and_none_items():
+    one_line_error(lambda: Observation.from_dict(
+        {"head_impact": {"present": True, "threshold_N": 1e-300}}),
+        "head_impact.threshold_N: 1e-300 N is below the allowed 10 to 1e6 N")
+    assert Observation.from_dict(
+        {"head_impact": {"present": True, "threshold_N": 10.0}}).head_impact.threshold_N == 10
+    for item in ("head_impact", "label", "first_impact", "positions"):
+        one_line_error(lambda: Observation.from_dict({"label": "supine", item: None}),
+                       f"{item}: is None (null)")
+    one_line_error(lambda: S.inverse_search({"label": "supine", "head_impact": None},
+                                            {"space": {"pitch_deg": {"range": [0, 5]}}},
+                                            budget=8), "head_impact: is None")
