@@ -40,6 +40,10 @@ What a user can rely on (issue 18):
 * Files are UTF-8 (a UTF-8 byte-order mark is accepted); UTF-16/32, Latin-1 and the like, a NUL
   byte, invalid TOML, nesting deeper than a config needs, an integer beyond Python's 4300
   digits or a file over MAX_CONFIG_BYTES are one-line errors naming the file.
+* Scenes that cannot exist are refused (fallsweep.space.scene, issue 37): a wall, railing or
+  platform edge against the body at its start, contact-less support, a timed action outside
+  [0, duration_s), a drive without a target, a swept platform edge or edge exit without a
+  platform; a key given twice or in two forms names both places (fallsweep.errors.given_twice).
 * Something must be swept: an empty file (blanks, comments, ``/dev/null``) and a file without
   ``[space]`` (unless an override sets ``space.*``) are errors naming the file; an empty
   ``space`` table is an error from any source.  A dict without ``space`` loads (the inverse

@@ -10,11 +10,15 @@ mode switches off, and how the falls are drawn.
   :func:`apply_mode_semantics`, :func:`active_mask`);
 * fallsweep.space.plans: the sampling plans (:func:`sample`: grid, random, sobol, lhs), the
   mode rules applied; :class:`SamplePlan`, the same rows chunk by chunk (a sweep's chunks are
-  made when they run, not all up front).
+  made when they run, not all up front);
+* fallsweep.space.scene: the scene check, what the specs say together with the scene (the
+  body posed at its start against the wall, railing and platform, the timeline), run by
+  fallsweep.config (:func:`check_scene`, :func:`check_datum`).
 
 Bad input raises fallsweep.errors.InputError (one line starting with the dotted key).  The
 config file's schema, presets and overrides are fallsweep.config, above this package.  Pure
-Python + NumPy/pandas (SciPy for the plans); never imports JAX or MuJoCo.
+Python + NumPy/pandas (SciPy for the plans); never imports JAX or MuJoCo (the scene check
+only for the edge-exit postures of a scene with a wall or railing).
 """
 
 from fallsweep.space.modes import (LAUNCH_VELOCITIES, MODE_INACTIVE, PUSH_PARAMETERS,
