@@ -57,7 +57,8 @@ What a user can rely on (issue 18):
   folder; no control characters, at most 1000 characters and 255 bytes a part.  Where a run
   writes, :func:`check_output_dir` also refuses an existing non-folder (``/dev/null``), a path
   under a file, an unwritable folder, the root folder ``/`` and anything in /proc, /sys or
-  /dev (``/dev/shm`` is allowed); it is not checked at load, since a recorded config is loaded on other machines.
+  /dev (``/dev/shm`` is allowed); it is not checked at load, since a recorded config is
+  loaded on other machines.
 * At most MAX_FALLS (10^8) falls: ``n_samples``, and the rows of a grid plan.
 * Messages are one line: echoed values are cut after fallsweep.errors.SHOW_LIMIT characters
   and keys after 100, an integer too long to print is given by its digit count.

@@ -781,7 +781,8 @@ def scene_edge_behind(rng):
 def scene_needs_a_platform(rng):
     raw = _inert_base(rng)
     if rng.random() < .5:
-        raw["space"]["platform_edge_x_m"] = {"range": sorted([_in(rng, -10, 10), _in(rng, -10, 10)])}
+        raw["space"]["platform_edge_x_m"] = {"range": sorted([_in(rng, -10, 10),
+                                                              _in(rng, -10, 10)])}
         return raw, "space.platform_edge_x_m"
     raw["space"]["edge_exit"] = rng.choice(["step_off", "toe_catch",
                                             {"values": ["none", "step_off"]}])

@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from fallsweep.body.anthropometry import Subject, standing_ellipsoids
+from fallsweep.body.anthropometry import standing_ellipsoids
 from fallsweep.body.joints import DOFS
 from fallsweep.body.segments import PARENT, SEGMENTS
 

@@ -29,8 +29,9 @@ Swept ranges: the body is posed (fallsweep.body.pose) at the ends of every swept
 moves it (stature, mass, pitch, roll, yaw, root_height_offset_m, platform height, edge_exit
 postures) and at each quarter turn inside an orientation range, in every combination, with
 the joints at their fixed values (0 when absent, the middle of a swept range) and then each
-swept joint at each end of its range in turn (beyond MAX_POSES combinations, the joint ends
-with the whole-body parameters at their middles).  A range any of these poses breaks is
+swept joint at each end of its range in turn (beyond MAX_POSES combinations: the first
+MAX_POSES whole-body combinations with the joints at those values, and the joint ends with
+the whole-body parameters at their middles).  A range any of these poses breaks is
 refused, naming it and the value; no fall is simulated.  Poses between them are not tested: a
 rule a range breaks only in its interior passes (the check is of the ranges' corners, not a
 proof for every sample).
@@ -42,7 +43,6 @@ scene with a wall or railing samples an exit).
 from __future__ import annotations
 
 import itertools
-import math
 from collections.abc import Mapping
 
 import numpy as np
