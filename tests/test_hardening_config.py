@@ -420,7 +420,7 @@ SCENES = [
     ({"environment": {"no_contact_segments": list(SEGMENTS)}},
      "environment.no_contact_segments", "lists every segment"),
     ({"environment": {"no_contact_segments": ["l_foot", "r_foot"]}},
-     "environment.no_contact_segments", "carry the body at its start"),
+     "environment.no_contact_segments", "the body stands on r_foot, l_foot at its start"),
     # timelines inside [0, duration_s)
     ({"simulation": {"duration_s": 1.0}, "space": {"push_t0_s": 0.5, "push_duration_s": 3.0}},
      "space.push_duration_s", "ends at 3.5 s, after the end of the simulation"),

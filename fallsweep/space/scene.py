@@ -37,7 +37,7 @@ rule a range breaks only in its interior passes (the check is of the ranges' cor
 proof for every sample).
 
 NumPy; imports no JAX or MuJoCo (the edge_exit postures, fallsweep.body.stance, only when a
-scene with a wall or railing samples an exit).
+scene with a wall, a railing or segments without contact samples an exit).
 """
 
 from __future__ import annotations
@@ -240,7 +240,7 @@ def _check_body(simulation: Mapping, subject: Mapping, environment: Mapping,
     if any("edge_exit" in inactive_in(m) for m in _levels(space, "mode") if m is not None):
         exits = list(dict.fromkeys(exits + ["none"]))           # push, jump: no exit
     poses, named = _poses(subject, environment, space, exits, need_postures=wall is not None
-                          or rail is not None)
+                          or rail is not None or bool(off))
     if wall is not None:
         depth = wall_depth(poses, wall).max(axis=1)
         i = int(np.argmax(depth))
@@ -272,9 +272,11 @@ def _check_body(simulation: Mapping, subject: Mapping, environment: Mapping,
         i = int(np.argmin(bare.any(axis=1)))
         if not bare[i].any():
             on = [SEGMENTS[g] for g in np.flatnonzero(carry[i])]
-            fail("environment.no_contact_segments", f"{', '.join(on)} carry the body at its "
-                 f"start{named(i)} but have no environment contact: it would sink through "
-                 f"its support; leave them out of no_contact_segments")
+            they = "it has" if len(on) == 1 else "they have"
+            fail("environment.no_contact_segments", f"the body stands on {', '.join(on)} at "
+                 f"its start{named(i)}, and {they} no environment contact: it would sink "
+                 f"through its support; leave {'it' if len(on) == 1 else 'them'} out of "
+                 f"no_contact_segments")
     if platform:
         rear = np.where(carry, -poses.support((-1.0, 0.0, 0.0)), np.inf).min(axis=1)
         rows = np.asarray(named.exit_none)                      # the rows whose edge is given
