@@ -287,8 +287,7 @@ def check_output_dir(path, key: str = "output_dir", name: str | None = None) -> 
     a config is loaded: a recorded config is loaded on other machines too): the lexical
     checks of the key ``output_dir`` (``~`` expanded), then it must be a folder or be
     creatable as one, writable, not the root folder / and not in /proc, /sys or /dev
-    (/dev/shm is allowed); with
-    ``name``, ``<path>/<name>`` must not be a file.  Returns the path (``~`` expanded, not
+    (/dev/shm is allowed); with ``name``, ``<path>/<name>`` must not be a file.  Returns the path (``~`` expanded, not
     resolved).  InputError naming ``key``."""
     text = _check_path_text(key, os.fspath(path) if isinstance(path, os.PathLike) else path)
     p = Path(text)
