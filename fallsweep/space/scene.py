@@ -257,11 +257,15 @@ def _check_body(simulation: Mapping, subject: Mapping, environment: Mapping,
         i, g = np.unravel_index(int(np.argmax(depth)), depth.shape)
         if depth[i, g] > SCENE_TOL_M:
             x, z, r = rail
+            front = float(poses.support((1.0, 0.0, 0.0)).max()) + r
+            back = float(-poses.support((-1.0, 0.0, 0.0)).max()) - r
+            top = float(poses.support((0.0, 0.0, 1.0)).max()) + r
+            c = lambda v: num(round(v, 3))  # noqa: E731
             fail("environment.railing", f"the bar at x = {num(x)}, z = {num(z)} m (radius "
                  f"{num(r)} m) passes {num(round(float(depth[i, g]), 4))} m deep through "
                  f"{SEGMENTS[g]} at the start{named(i)}; a railing stands clear of the start "
-                 f"pose: move it in front of or behind the body, or above it"
-                 + _narrow(named(i)))
+                 f"pose: allowed e.g. x >= {c(front)} m (in front of the body), x <= "
+                 f"{c(back)} m (behind it) or z >= {c(top)} m (above it)" + _narrow(named(i)))
     # what the body stands on: the segments near its lowest point
     low = -poses.support((0.0, 0.0, -1.0))                        # (n, 15) lowest points
     carry = low <= low.min(axis=1, keepdims=True) + SUPPORT_BAND_M
