@@ -569,7 +569,7 @@ class Observation:
         except OSError as exc:
             raise InputError(f"{file_text(p)}: cannot read ({exc.strerror or exc})") from None
         except ValueError as exc:               # e.g. a NUL byte in the path
-            raise InputError(f"{file_text(p)}: cannot read ({exc})") from None
+            raise InputError(f"{_show(str(path))}: cannot read ({exc})") from None
         raw = load_document(p, text)
         if isinstance(raw, Mapping) and isinstance(raw.get("observation"), Mapping):
             return cls.from_dict(raw["observation"], prefix="observation.")
