@@ -41,6 +41,10 @@ What a user can rely on (issue 18):
 * Files are UTF-8 (a UTF-8 byte-order mark is accepted); UTF-16/32, Latin-1 and the like, a NUL
   byte, invalid TOML, nesting deeper than a config needs, an integer beyond Python's 4300
   digits or a file over MAX_CONFIG_BYTES are one-line errors naming the file.
+* Scenes that cannot exist are refused (fallsweep.space.scene, issue 37): a wall, railing or
+  platform edge against the body at its start, contact-less support, a timed action outside
+  [0, duration_s), a drive without a target, a swept platform edge or edge exit without a
+  platform; a key given twice or in two forms names both places (fallsweep.errors.given_twice).
 * Something must be swept: an empty file (blanks, comments, ``/dev/null``) and a file without
   ``[space]`` (unless an override sets ``space.*``) are errors naming the file; an empty
   ``space`` table is an error from any source.  A dict without ``space`` loads (the inverse
@@ -53,8 +57,9 @@ What a user can rely on (issue 18):
   validated config, its hash and run.json hold the expanded path and every reader sees one
   folder; no control characters, at most 1000 characters and 255 bytes a part.  Where a run
   writes, :func:`check_output_dir` also refuses an existing non-folder (``/dev/null``), a path
-  under a file, an unwritable folder and anything in /proc, /sys or /dev (``/dev/shm`` is
-  allowed); it is not checked at load, since a recorded config is loaded on other machines.
+  under a file, an unwritable folder, the root folder ``/`` and anything in /proc, /sys or
+  /dev (``/dev/shm`` is allowed); it is not checked at load, since a recorded config is
+  loaded on other machines.
 * At most MAX_FALLS (10^8) falls: ``n_samples``, and the rows of a grid plan.
 * Messages are one line: echoed values are cut after fallsweep.errors.SHOW_LIMIT characters
   and keys after 100, an integer too long to print is given by its digit count.
@@ -85,12 +90,15 @@ from typing import Any
 from fallsweep.body.joints import DOFS, DOF_NAMES
 from fallsweep.body.segments import SEGMENTS
 from fallsweep.errors import InputError, allowed as _allowed, check_number as _check_number
-from fallsweep.errors import fail as _fail, key_text as _key_text, num as _num, plain as _plain
+from fallsweep.errors import fail as _fail, file_text as _file_text, given_twice as _given_twice
+from fallsweep.errors import key_text as _key_text
+from fallsweep.errors import num as _num, plain as _plain
 from fallsweep.errors import show as _show, suggest as _suggest
 from fallsweep.physics import scheme
 from fallsweep.space import (MAX_FALLS, MODE_INACTIVE, NORMAL_SD_MARGIN, PARAMETER_FAMILIES,
                              PARAMETERS, Param, check_value, flatten_space, parameter, spec_kind,
                              spec_support, validate_space)
+from fallsweep.space.scene import check_scene
 
 __all__ = [
     "ConfigError", "Field", "SCHEMA", "PRESETS", "SweepConfig", "load_config", "parse_override",
@@ -280,14 +288,18 @@ def check_output_dir(path, key: str = "output_dir", name: str | None = None) -> 
     """The folder a run is written under, checked where it is about to be created (not when
     a config is loaded: a recorded config is loaded on other machines too): the lexical
     checks of the key ``output_dir`` (``~`` expanded), then it must be a folder or be
-    creatable as one, writable, and not in /proc, /sys or /dev (/dev/shm is allowed); with
-    ``name``, ``<path>/<name>`` must not be a file.  Returns the path (``~`` expanded, not
+    creatable as one, writable, not the root folder / and not in /proc, /sys or /dev
+    (/dev/shm is allowed); with ``name``, ``<path>/<name>`` must not be a file.  Returns the path (``~`` expanded, not
     resolved).  InputError naming ``key``."""
     text = _check_path_text(key, os.fspath(path) if isinstance(path, os.PathLike) else path)
     p = Path(text)
     if p.exists() and not p.is_dir():
         _fail(key, f"{_show(text)} exists and is not a folder")
     real = os.path.realpath(p)
+    if real == "/":
+        via = " (it resolves to /)" if text.rstrip("/") else ""
+        _fail(key, f"{_show(text)} is the root of the file system{via}: a run is not written "
+                   "into it; give a folder of your own, e.g. results")
     for top in _SYSTEM_DIRS:
         inside = real == top or real.startswith(top + "/")
         if inside and not any(real == ok or real.startswith(ok + "/") for ok in _SYSTEM_OK):
@@ -361,8 +373,23 @@ def _check_field(key: str, f: Field, v):
             if not isinstance(x, str) or x not in f.choices:
                 _fail(key, f"{_show(x)} is not allowed; allowed: {', '.join(f.choices)}"
                            f"{_suggest(str(x), f.choices)}")
+        _no_repeats(key, v)
         return tuple(v)
     raise AssertionError(f.kind)  # pragma: no cover
+
+
+def _no_repeats(key: str, names) -> None:
+    """A list of names says each once: a name listed twice, or a DoF listed with its whole
+    joint (``"lumbar"`` locks every lumbar DoF), is refused naming both places
+    (fallsweep.errors.given_twice)."""
+    for i, x in enumerate(names):
+        for j, y in enumerate(names[:i]):
+            if x == y:
+                _given_twice(f"{key}[{i}]", f"{key}[{j}]", _show(x))
+            for joint, dof in ((x, y), (y, x)):
+                if joint in _JOINT_NAMES and dof.startswith(joint + "_"):
+                    _given_twice(f"{key}[{i}]", f"{key}[{j}]",
+                                 f"{dof!r} is a DoF of the joint {joint!r}, which is listed whole")
 
 
 _NONE_STRINGS = ("none", "null")
@@ -480,8 +507,8 @@ def _validate(raw: Mapping, source: str | None = None) -> SweepConfig:
     elif not flatten_space(raw["space"]):
         _fail("space", f"the table is empty, so nothing is swept; {_NOTHING_SWEPT}")
     _check_step(secs["simulation"])
-    space = validate_space(raw.get("space", {}), top["plan"], secs["simulation"]["rom_set"],
-                           secs["simulation"]["duration_s"])
+    space = validate_space(raw.get("space", {}), top["plan"], secs["simulation"]["rom_set"])
+    check_scene(secs["simulation"], secs["subject"], secs["environment"], space)
     return SweepConfig(
         **top, **{s: _SECTIONS[s](**v) for s, v in secs.items()},
         space=MappingProxyType({k: _freeze(v) for k, v in space.items()}))
@@ -720,7 +747,7 @@ def _decode(where: str, data: bytes) -> str:
 def _read_toml(path: Path) -> dict:
     """A TOML file (a config, a preset): a one-line InputError naming the file when it
     cannot be read, is larger than MAX_CONFIG_BYTES, is not UTF-8 or not TOML."""
-    where = _key_text(str(path), 300)
+    where = _file_text(path)
     try:
         with open(path, "rb") as fh:
             data = fh.read(MAX_CONFIG_BYTES + 1)
@@ -738,6 +765,20 @@ def _read_toml(path: Path) -> dict:
         _nested_error(where)
     except ValueError as exc:
         _toml_value_error(where, text, exc)
+
+
+def _path_exists(text: str) -> bool:
+    """Whether the config path ``text`` names something; a path the system cannot look up
+    (longer than a file name or path may be, a NUL byte in it) is a one-line InputError naming
+    it (cut to 300 characters), whatever its length and characters."""
+    where = _file_text(text)
+    try:
+        return Path(text).exists()
+    except OSError as exc:                   # ENAMETOOLONG, ELOOP, EACCES on a parent, ...
+        raise InputError(f"{where}: cannot read ({exc.strerror or exc}; the path has "
+                         f"{len(text)} characters)") from None
+    except ValueError as exc:                # an embedded NUL byte
+        raise InputError(f"{where}: cannot read ({exc})") from None
 
 
 def _load_presets(folder: Path) -> dict[str, dict]:
@@ -778,13 +819,14 @@ def load_config(path_or_dict, overrides=()) -> SweepConfig:
             _fail("config", "the config path is empty; give a TOML file or a preset name "
                             f"(presets: {', '.join(PRESETS) or 'none'})")
         p = Path(text)
-        if not p.exists() and text in PRESETS:
+        exists = _path_exists(text)
+        if not exists and text in PRESETS:
             raw, source = PRESETS[text], f"preset {text}"
-        elif not p.exists():
+        elif not exists:
             _fail(text, f"no such file, and no preset of that name "
                         f"(presets: {', '.join(PRESETS) or 'none'})")
         else:
-            raw, source = _read_toml(p), _key_text(text, 300)
+            raw, source = _read_toml(p), _file_text(text)
             if not raw:
                 raise InputError(f"{source}: the file is empty (no keys, only blanks or "
                                  f"comments), so nothing is swept; a config names the "

@@ -25,7 +25,8 @@ from collections.abc import Mapping
 from typing import Any
 
 from fallsweep.body.joints import DOF_NAMES
-from fallsweep.errors import allowed, check_number, fail, is_number, num, plain, show, suggest
+from fallsweep.errors import (allowed, check_number, fail, given_twice, is_number, num, plain,
+                              show, suggest)
 from fallsweep.space.registry import PARAMETER_FAMILIES, Param, parameter, parameter_names
 
 __all__ = ["SPEC_KEYS", "DISTS", "NORMAL_SD_MARGIN", "MAX_FALLS", "LABEL_MAX", "spec_kind",
@@ -54,16 +55,24 @@ def spec_kind(spec: Mapping) -> str:
 
 
 def flatten_space(raw) -> dict:
-    """``space.joint.<dof>_deg`` written as a nested TOML table -> flat ``joint.<dof>_deg``."""
+    """``space.joint.<dof>_deg`` written as a nested TOML table -> flat ``joint.<dof>_deg``.
+
+    A member given in both forms (``"joint.r_knee_flexion_deg"`` and the nested
+    ``[space.joint]`` table's ``r_knee_flexion_deg``) is refused, naming both
+    (fallsweep.errors.given_twice): the later one would silently win."""
     if not isinstance(raw, Mapping):
         fail("space", f"expected a table of parameter specs, got {show(raw)}")
-    out = {}
+    out, where = {}, {}
     for k, v in raw.items():
         if k in PARAMETER_FAMILIES and isinstance(v, Mapping) and not (set(v) & set(SPEC_KEYS)):
-            for sub, spec in v.items():
-                out[f"{k}.{sub}"] = spec
+            items = [(f"{k}.{sub}", spec, f"space.{k}.{sub} (in the [space.{k}] table)")
+                     for sub, spec in v.items()]
         else:
-            out[k] = v
+            items = [(k, v, f'space."{k}"' if isinstance(k, str) and "." in k else f"space.{k}")]
+        for name, spec, at in items:
+            if name in out:
+                given_twice(f"space.{name}", where[name], "flat and nested")
+            out[name], where[name] = spec, at
     return out
 
 
@@ -197,14 +206,14 @@ def spec_support(spec: Mapping, p: Param) -> tuple[float, float]:
     return tuple(spec["range"])
 
 
-def validate_space(raw, plan: str = "random", rom_set: str = "seed",
-                   duration_s: float | None = None) -> dict[str, dict]:
+def validate_space(raw, plan: str = "random", rom_set: str = "seed") -> dict[str, dict]:
     """Validate a ``space`` table; returns {parameter name: canonical spec} in the given order.
 
     Canonical specs: {"value": v}, {"values": [...]}, {"grid": [lo, hi, n]},
     {"dist": "uniform", "range": [lo, hi]}, {"dist": "normal", "mean": m, "sd": s},
-    {"dist": "truncnormal", "mean": m, "sd": s, "range": [lo, hi]}.  With ``duration_s``,
-    push onsets and set-up motions must end before the simulation does.  NumPy numbers and
+    {"dist": "truncnormal", "mean": m, "sd": s, "range": [lo, hi]}.  What the specs say
+    together with the scene (timings against simulation.duration_s, the body at its start) is
+    fallsweep.space.scene's check, run by fallsweep.config.  NumPy numbers and
     arrays are taken as Python numbers and lists (fallsweep.errors.plain).  A grid plan may
     have at most MAX_FALLS rows.
     """
@@ -228,11 +237,6 @@ def validate_space(raw, plan: str = "random", rom_set: str = "seed",
         if plan == "grid" and kind in DISTS:
             fail(key, f"dist = \"{kind}\" cannot be sampled by plan = \"grid\"; "
                       "use values or grid = [lo, hi, n]")
-        if duration_s is not None and name in ("push_t0_s", "drive_duration_s"):
-            lo, hi = spec_support(c, p)
-            if hi >= duration_s:
-                fail(key, f"{num(hi)} s is not before the end of the simulation "
-                          f"(simulation.duration_s = {num(duration_s)} s)")
         out[name] = c
     if plan == "grid":
         sizes = [1 if spec_kind(c) == "fixed" else len(c["values"]) if "values" in c
