@@ -451,12 +451,28 @@ def environment_of(cfg: SweepConfig) -> Environment:
                        wall_x_m=e.wall_x_m, railing=tuple(e.railing) if e.railing else None)
 
 
-def scenario_of(cfg: SweepConfig) -> Scenario:
-    """The Scenario of a validated sweep config (subject, scene, step, ROM set, locks, backend)."""
+def _scenario_args(cfg: SweepConfig) -> dict:
+    """The arguments :class:`Scenario` gets for a config: all that tells one engine from
+    another (:func:`scenario_of` builds from them, :func:`scenario_key` keys by them)."""
     s = cfg.subject
-    return Scenario(Subject(s.stature_m, s.mass_kg, s.sex), environment_of(cfg),
-                    cfg.simulation.dt_s, cfg.simulation.rom_set,
-                    locked_dofs=cfg.simulation.locked_dofs,
-                    no_contact_segments=cfg.environment.no_contact_segments,
-                    backend=cfg.backend, tolerance_m=cfg.simulation.tolerance_m,
-                    scheme=cfg.simulation.scheme)
+    return dict(subject=Subject(s.stature_m, s.mass_kg, s.sex), environment=environment_of(cfg),
+                dt=cfg.simulation.dt_s, rom_set=cfg.simulation.rom_set,
+                locked_dofs=tuple(cfg.simulation.locked_dofs),
+                no_contact_segments=tuple(cfg.environment.no_contact_segments or ()),
+                backend=cfg.backend, tolerance_m=cfg.simulation.tolerance_m,
+                scheme=cfg.simulation.scheme)
+
+
+def scenario_of(cfg: SweepConfig) -> Scenario:
+    """The Scenario of a validated sweep config (subject, scene, step, tolerance and scheme,
+    ROM set, locks, backend)."""
+    return Scenario(**_scenario_args(cfg))
+
+
+def scenario_key(cfg: SweepConfig) -> str:
+    """A key that two configs share exactly when :func:`scenario_of` builds them the same
+    Scenario: the text of its arguments (frozen dataclasses and tuples of numbers and names,
+    so their repr is exact), never a hand-kept list of fields (issue 34: such a list left out
+    ``simulation.tolerance_m`` and ``simulation.scheme``, and two searches that differed only
+    there shared the first one's engine)."""
+    return repr(sorted(_scenario_args(cfg).items()))

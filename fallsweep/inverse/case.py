@@ -37,7 +37,7 @@ from fallsweep.inverse.observation import _k as _key_text, _show
 from fallsweep.space.modes import check_mode_labels  # noqa: F401  (re-exported)
 
 __all__ = ["Case", "load_case", "check_options", "CASE_KEYS", "CASE_OPTIONS", "METHODS",
-           "MAX_BUDGET", "MAX_BATCH",
+           "MAX_BUDGET", "MAX_BATCH", "BACKENDS",
            "check_int", "check_fraction", "check_mode_labels", "resolve_config",
            "resolve_observation"]
 
@@ -49,7 +49,10 @@ CASE_KEYS = ("name", "sweep", "observation", "inverse")
 CASE_OPTIONS = {"budget": 256, "method": "cem", "seed": 0, "top_k": 10, "unknown_facing": False,
                 "batch_size": None, "rounds": None, "elite_fraction": 0.2,
                 "accept_fraction": 0.2, "accept_threshold": None, "posterior": "likelihood",
-                "ess_target": 10.0, "nuisance": True}
+                "ess_target": 10.0, "nuisance": True, "replicates": None,
+                "replicate_backends": None, "max_falls": None, "max_wall_s": None}
+#: the engines a replicate may run on (``replicate_backends``; fallsweep.config's backends)
+BACKENDS = ("mjx", "native")
 #: the posterior rules (fallsweep.inverse.posterior)
 POSTERIORS = ("likelihood", "abc")
 #: most falls one search may simulate (the sweep config's limit on n_samples)
@@ -143,10 +146,29 @@ def check_fraction(key, v, closed_top=True) -> float:
 def check_options(opts: Mapping, prefix: str = "") -> dict:
     """Validated search options (keys of CASE_OPTIONS); InputError naming ``prefix + key``."""
     out = dict(opts)
-    for k in ("budget", "top_k", "batch_size", "rounds"):
+    bud = out.get("budget")
+    if bud is not None and bud != "auto":   # "auto": until the answer stops moving (replicates)
+        if isinstance(bud, bool) or not isinstance(bud, (int, np.integer)) or bud < 1:
+            fail(prefix + "budget", f"expected an integer >= 1 or \"auto\", got {_short(bud)}")
+        out["budget"] = check_int(prefix + "budget", bud, 1, MAX_BUDGET)
+    for k in ("top_k", "batch_size", "rounds", "replicates", "max_falls"):
         if out.get(k) is not None:
             out[k] = check_int(prefix + k, out[k], 1,
-                               {"budget": MAX_BUDGET, "batch_size": MAX_BATCH}.get(k))
+                               {"batch_size": MAX_BATCH, "max_falls": MAX_BUDGET}.get(k))
+    w = out.get("max_wall_s")
+    if w is not None:
+        ok = isinstance(w, (int, float, np.floating)) and not isinstance(w, bool) \
+            and math.isfinite(w) and w > 0
+        if not ok:
+            fail(f"{prefix}max_wall_s", f"expected a number of seconds > 0, got {_short(w)}")
+        out["max_wall_s"] = float(w)
+    b = out.get("replicate_backends")
+    if b is not None:
+        if isinstance(b, str) or not isinstance(b, (list, tuple)) or not b \
+                or not all(isinstance(x, str) and x in BACKENDS for x in b):
+            fail(f"{prefix}replicate_backends", f"expected a list of backends "
+                                                f"({', '.join(BACKENDS)}), got {_short(b)}")
+        out["replicate_backends"] = [str(x) for x in b]
     if out.get("seed") is not None:
         out["seed"] = check_int(prefix + "seed", out["seed"], lo=0)
     m = out.get("method")

@@ -63,22 +63,24 @@ import pandas as pd
 
 from fallsweep import results as results_io
 from fallsweep import scaleout
-from fallsweep import space as space_mod
-from fallsweep.config import SweepConfig
+from fallsweep.config import SweepConfig, load_config
 from fallsweep.engine import GPU_CHUNK_MAX, Engine
-from fallsweep.scenario import Scenario
+from fallsweep.scenario import Scenario, scenario_key
 from fallsweep.errors import InputError, fail
 from fallsweep.inverse.discrepancy import discrepancy
 from fallsweep.inverse.case import (CASE_KEYS, CASE_OPTIONS, METHODS, Case, check_int,
                                     check_mode_labels, check_options, load_case, resolve_config,
                                     resolve_observation)
-from fallsweep.inverse.posterior import (ESS_TARGET, FLAGGED_STATUS, MIN_ACCEPTED, QUANTILES,
-                                         abc_posterior, credible_intervals, fit_check,
-                                         likelihood_posterior, mode_evidence, rank_candidates,
-                                         ranking_check, usable_rows)
-from fallsweep.inverse.proposal import (MAX_ROUNDS, MIN_ELITES, Marginal, Proposal, Stratified,
-                                        grid_specs, log_weights, prior_state, refit,
-                                        round_sizes)
+from fallsweep.inverse import replicates as reps_mod
+from fallsweep.inverse.posterior import (ESS_TARGET, FLAGGED_STATUS, MIN_ACCEPTED, MODE_TAU,
+                                         QUANTILES, abc_posterior, credible_intervals,
+                                         fit_check, likelihood_posterior, mode_evidence,
+                                         rank_candidates, ranking_check, rule_shares,
+                                         usable_rows)
+from fallsweep.inverse.proposal import MAX_ROUNDS, MIN_ELITES, log_weights, round_sizes, \
+    split_counts
+from fallsweep.inverse.replicates import REPLICATES_CPU, REPLICATES_GPU, replicate_seeds
+from fallsweep.inverse.strategy import SearchSpace, make_strategy
 from fallsweep.space import MODE_INACTIVE, active_mask, apply_mode_semantics, parameter, spec_kind
 from fallsweep.space.modes import check_modes
 
@@ -202,13 +204,11 @@ _SCENARIOS: dict[str, Any] = {}
 
 
 def _engine(cfg: SweepConfig) -> Engine:
-    """Engine of the config, built once per process for each scene (subject, environment,
-    time step, ROM set, locked DoFs, backend)."""
-    d = cfg.to_dict()
-    key = json.dumps({"subject": d["subject"], "environment": d["environment"],
-                      "dt": d["simulation"]["dt_s"], "rom": d["simulation"]["rom_set"],
-                      "locked": d["simulation"]["locked_dofs"], "backend": d["backend"],
-                      "platform": d["space"].get("platform_height_m")}, sort_keys=True)
+    """Engine of the config, built once per process for each scenario: keyed by
+    fallsweep.scenario.scenario_key, the arguments scenario_of builds it from (subject,
+    environment, time step, tolerance and scheme, ROM set, locked DoFs, contact exclusions,
+    backend); the last four kept."""
+    key = scenario_key(cfg)
     if key not in _SCENARIOS:
         if len(_SCENARIOS) >= 4:
             _SCENARIOS.pop(next(iter(_SCENARIOS)))
@@ -265,6 +265,26 @@ class InverseResult:
         """Whether the top mode leads by more than the Monte Carlo error of the mode
         probabilities (fallsweep.inverse.posterior.ranking_check; {} with one mode)."""
         return dict(self.record["inverse"].get("ranking") or {})
+
+    @property
+    def replicates(self) -> pd.DataFrame:
+        """One row per replicate search: its seed, backend, falls, mode probabilities (one
+        column per mode, ``p.<mode>``), first mode and best D (fallsweep.inverse.replicates)."""
+        rows = []
+        for a in self.record["inverse"].get("replicates") or []:
+            row = {k: a.get(k) for k in ("replicate", "seed", "backend", "n", "n_usable", "top")}
+            row.update({f"p.{m}": p for m, p in (a.get("mode_probabilities") or {}).items()})
+            best = [v for v in (a.get("best_disc") or {}).values() if v is not None]
+            row["best_disc"] = min(best) if best else float("nan")
+            rows.append(row)
+        return pd.DataFrame(rows)
+
+    @property
+    def stopping(self) -> dict:
+        """How the budget ended: ``rule`` (fixed or auto), ``reason``, ``rounds``, ``falls``,
+        the caps and thresholds of the auto rule, and ``reached`` (the last round's summary:
+        top mode, its best D, the largest replicate deviation)."""
+        return dict(self.record["inverse"].get("stopping") or {})
 
     @property
     def explained(self) -> bool:
@@ -374,7 +394,7 @@ def _jsonable(o):
 
 
 # --------------------------------------------------------------------------------------------
-# The search
+# The search: resolve -> ask -> simulate -> score -> tell, then summarize
 # --------------------------------------------------------------------------------------------
 
 def _default_batch(cfg: SweepConfig, falls: int, rounds: int = 1) -> int:
@@ -404,12 +424,223 @@ def _simulate(sc, rows: pd.DataFrame, n_steps: int, batch: int) -> tuple[pd.Data
     return out, len(first)
 
 
-def inverse_search(observation, space=None, *, budget: int, method: str = "cem", seed: int = 0,
+class Simulator:
+    """The search's "simulate" step: ``sim(candidates)`` -> (results in the candidates' order,
+    falls simulated).  Every replicate's candidates of a round arrive in ONE call and go to
+    the engine as one set of rows (batches of ``batch`` falls, fallsweep.inverse.search.
+    evaluate): on a GPU one round of R replicates is one R x round batch.  With replicate
+    backends (``replicate_backends``) the rows of each backend go to its own engine (one call
+    each).  This is the boundary an engine that keeps its lanes busy across rounds plugs into
+    (:class:`SearchLoop` asks and is told; it never calls the engine itself)."""
+
+    def __init__(self, cfgs: Mapping, backend_of: list, n_steps: int, batch: int,
+                 devices="all", ray_address: str | None = None):
+        self.backend_of, self.n_steps, self.batch = list(backend_of), int(n_steps), int(batch)
+        self.places = {}
+        try:
+            for b, c in cfgs.items():
+                self.places[b] = (Placement(None, cluster=scaleout.RayExecutor(ray_address, c,
+                                                                               self.n_steps))
+                                  if ray_address is not None else
+                                  Placement(_engine(c), devices=scaleout.resolve_devices(devices)))
+        except BaseException:
+            self.close()
+            raise
+
+    def __call__(self, cand: pd.DataFrame) -> tuple[pd.DataFrame, int]:
+        rows = cand.drop(columns=[c for c in cand.columns if c.startswith("search.")])
+        if len(self.places) == 1:
+            return _simulate(next(iter(self.places.values())), rows, self.n_steps, self.batch)
+        rep = cand["search.replicate"].to_numpy()
+        which = np.asarray([self.backend_of[int(r)] for r in rep], dtype=object)
+        pieces, n_sim = [], 0
+        for b, place in self.places.items():
+            at = np.flatnonzero(which == b)
+            if len(at):
+                res, n = _simulate(place, rows.iloc[at].reset_index(drop=True), self.n_steps,
+                                   self.batch)
+                pieces.append(res.set_axis(at))
+                n_sim += n
+        return pd.concat(pieces).sort_index().reset_index(drop=True), n_sim
+
+    def close(self):
+        for place in reversed(list(self.places.values())):
+            if place.cluster is not None:
+                place.cluster.close()
+
+
+class FixedBudget:
+    """Rounds of the given sizes (all replicates together), then stop."""
+
+    kind = "fixed"
+
+    def __init__(self, sizes):
+        self.sizes = [int(n) for n in sizes]
+        self.reason = None
+
+    def next_size(self, loop: "SearchLoop") -> int | None:
+        r = len(loop.tables)
+        if r < len(self.sizes):
+            return self.sizes[r]
+        self.reason = f"the fixed budget: {loop.n_falls} falls in {r} rounds"
+        return None
+
+    def state(self) -> dict:
+        return {"rule": self.kind, "round_sizes": self.sizes, "reason": self.reason}
+
+
+class AutoBudget:
+    """``budget = "auto"`` (fallsweep.inverse.replicates.stop_reason): rounds of
+    ``round_size`` falls (all replicates together) until the answer stops moving, or the next
+    round would pass ``max_falls`` or ``max_wall_s``."""
+
+    kind = "auto"
+
+    def __init__(self, round_size: int, max_falls: int, max_wall_s: float, replicates: int):
+        self.round_size, self.max_falls = int(round_size), int(max_falls)
+        self.max_wall_s, self.replicates = float(max_wall_s), int(replicates)
+        self.reason = None
+
+    def next_size(self, loop: "SearchLoop") -> int | None:
+        if not loop.tables:
+            return min(self.round_size, self.max_falls)
+        n = min(self.round_size, self.max_falls - loop.n_falls)
+        self.reason = reps_mod.stop_reason(
+            loop.history, falls=loop.n_falls, next_falls=n if n >= self.replicates else 0,
+            max_falls=self.max_falls, elapsed_s=loop.elapsed_s,
+            last_round_s=loop.timing[-1]["round_s"], max_wall_s=self.max_wall_s)
+        return None if self.reason is not None else n
+
+    def state(self) -> dict:
+        return {"rule": self.kind, "round_size": self.round_size, "max_falls": self.max_falls,
+                "max_wall_s": self.max_wall_s, "agree": reps_mod.AGREE,
+                "d_stall": reps_mod.D_STALL, "min_rounds": reps_mod.AUTO_MIN_ROUNDS,
+                "reason": self.reason}
+
+
+class SearchLoop:
+    """R replicate searches, R states of one strategy (fallsweep.inverse.strategy), advanced
+    together round by round: :meth:`ask` gives the next round's candidates of every replicate
+    as one table (``sample_id``, ``search.replicate``, the parameters; None when the budget
+    rule stops), :meth:`tell` takes their simulated rows (in that order), scores them and tells
+    each replicate its own.  :meth:`run` is the whole loop with a simulate step.  After every
+    round ``history`` holds what the budget rule reads (fallsweep.inverse.replicates.
+    round_summary) and ``timing`` the round's phases (ask, simulate, score, tell)."""
+
+    def __init__(self, strategy, seeds, budget, score, accept: Mapping, *, progress=False):
+        self.strategy, self.budget, self.score, self.accept = strategy, budget, score, accept
+        self.states = [strategy.init(s) for s in seeds]
+        self.tables: list[pd.DataFrame] = []
+        self.history: list[dict] = []
+        self.timing: list[dict] = []
+        self.simulated: list[int] = []
+        self.progress = progress
+        self.levels = ([str(v) for v in strategy.space.mode.levels]
+                       if strategy.space.mode is not None else [])
+        self._t0 = time.perf_counter()
+        self._asked = None
+
+    @property
+    def n_falls(self) -> int:
+        return int(sum(len(t) for t in self.tables))
+
+    @property
+    def elapsed_s(self) -> float:
+        return time.perf_counter() - self._t0
+
+    def ask(self) -> pd.DataFrame | None:
+        n = self.budget.next_size(self)
+        if n is None:
+            return None
+        t0 = time.perf_counter()
+        parts = []
+        for i, k in enumerate(split_counts(int(n), len(self.states))):
+            rows, self.states[i] = self.strategy.ask(self.states[i], k)
+            parts.append(rows.assign(**{"search.replicate": i}))
+        cand = pd.concat(parts, ignore_index=True)
+        cand.insert(0, "sample_id", np.arange(self.n_falls, self.n_falls + len(cand),
+                                              dtype=np.int64))
+        self._asked = (cand, t0, time.perf_counter())
+        return cand
+
+    def tell(self, results: pd.DataFrame, n_simulated: int | None = None) -> None:
+        cand, t_ask, t_sim = self._asked
+        t1 = time.perf_counter()
+        r = len(self.tables)
+        scored = self.score(results.reset_index(drop=True))
+        scored.insert(1, "search.round", r)
+        scored.insert(2, "search.replicate", cand["search.replicate"].to_numpy())
+        rep = scored["search.replicate"].to_numpy()
+        t2 = time.perf_counter()
+        for i in range(len(self.states)):
+            self.states[i] = self.strategy.tell(self.states[i], scored[rep == i])
+        self.tables.append(scored)
+        self.simulated.append(int(len(cand) if n_simulated is None else n_simulated))
+        so_far = pd.concat(self.tables, ignore_index=True)
+        summ = _round_summary(so_far, self.strategy, self.states, self.levels, self.accept)
+        t3 = time.perf_counter()
+        self.history.append({"round": r, "falls": self.n_falls, **summ})
+        self.timing.append({"round_s": t3 - t_ask, "ask_s": t_sim - t_ask,
+                            "simulate_s": t1 - t_sim, "score_s": t2 - t1, "tell_s": t3 - t2})
+        if self.progress:
+            top = summ["top"]
+            spread = ""
+            if top is not None:
+                ps = [p.get(top, math.nan) for p in summ["replicates"]]
+                spread = (f", P({top}) {summ['pooled'][top]:.2f} (replicates "
+                          f"{min(ps):.2f}-{max(ps):.2f})")
+            print(f"round {r + 1}: {self.simulated[-1]} falls in {t3 - t_ask:.1f} s, best D = "
+                  f"{summ['top_best_disc']:.3g}{spread}", file=sys.stderr)
+
+    def run(self, simulate) -> "SearchLoop":
+        """ask -> simulate -> score -> tell until the budget rule stops."""
+        while (cand := self.ask()) is not None:
+            res, n_sim = simulate(cand)
+            self.tell(res, n_sim)
+        return self
+
+
+def _accept_rule(o: Mapping) -> dict:
+    """The rule of the mode shares (fallsweep.inverse.posterior.rule_shares) of the options."""
+    if o["posterior"] == "likelihood":
+        return {"rule": "likelihood", "mode_tau": MODE_TAU}
+    if o.get("accept_threshold") is not None:
+        return {"rule": "threshold", "eps": float(o["accept_threshold"])}
+    return {"rule": "quantile", "accept_fraction": o["accept_fraction"],
+            "min_accepted": MIN_ACCEPTED}
+
+
+def _pooled_weights(table, strategy, states) -> np.ndarray:
+    """log prior / mixture of every replicate's proposals (fallsweep.inverse.replicates)."""
+    return log_weights(table, strategy.marginals, [q for s in states for q in s.proposals],
+                       [n for s in states for n in s.sizes])
+
+
+def _round_summary(table, strategy, states, levels, accept) -> dict:
+    lw = _pooled_weights(table, strategy, states)
+    ok = usable_rows(table)
+    pooled = (rule_shares(table["disc.total"].to_numpy(float)[ok], lw[ok],
+                          table["param.mode"].astype(str).to_numpy()[ok], levels, accept)
+              if levels and ok.any() else {})
+    reps = reps_mod.replicate_answers(table, strategy.marginals, states, levels, accept)
+    d = table["disc.total"].to_numpy(float)
+    if levels:
+        lab = table["param.mode"].astype(str).to_numpy()
+        best = {lev: float(d[ok & (lab == lev)].min()) if (ok & (lab == lev)).any()
+                else math.inf for lev in levels}
+    else:
+        best = {"any": float(d[ok].min()) if ok.any() else math.inf}
+    return reps_mod.round_summary(pooled, reps, best)
+
+
+def inverse_search(observation, space=None, *, budget, method: str = "cem", seed: int = 0,
                    top_k: int = 10, config=None, unknown_facing: bool = False,
                    batch_size: int | None = None, rounds: int | None = None,
                    elite_fraction: float = 0.2, accept_fraction: float = 0.2,
                    accept_threshold: float | None = None, posterior: str = "likelihood",
-                   ess_target: float = ESS_TARGET, nuisance=True, progress: bool = False,
+                   ess_target: float = ESS_TARGET, nuisance=True, replicates: int | None = None,
+                   replicate_backends=None, max_falls: int | None = None,
+                   max_wall_s: float | None = None, progress: bool = False,
                    devices="all", ray_address: str | None = None) -> InverseResult:
     """Search the prior for the falls that best reproduce ``observation``.
 
@@ -417,21 +648,30 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     space: the prior: a SweepConfig, a config file, preset name or config dict whose ``space``
         table is the prior and whose subject/environment/simulation are the scene; or, when
         ``config`` is given, a bare space table {parameter: spec} that replaces the config's.
-    budget: total number of simulated falls.  method: "cem", "sobol", "random" or "grid"
-    (fallsweep.inverse.proposal).  seed: seed of every sampling step.  top_k: rows of ``ranked``.
-    unknown_facing: discrepancy invariant to left/right mirroring.  batch_size: falls per
-    compiled call (default: the config's chunk_size, or CPU_BATCH on a CPU).  rounds: CEM rounds
-    (default: min(MAX_ROUNDS, batches)).  elite_fraction: CEM elites.  posterior:
-    "likelihood" (default) or "abc" (fallsweep.inverse.posterior); ess_target: the likelihood
-    rule's effective sample size; accept_fraction / accept_threshold: the ABC rule.  nuisance:
-    True (default), False or a table of specs (module docstring).  A result whose best fall
-    does not explain the evidence warns (FitWarning) and says so in ``fit``.
-    progress: one line per round on stderr.  devices /
-    ray_address: where the chunks run, as for fallsweep.sweep.run_sweep (every local device by
-    default; the ranked table does not depend on it).
+    budget: total number of simulated falls, all replicates together; or "auto": rounds until
+        the answer stops moving (fallsweep.inverse.replicates), at most ``max_falls``
+        (default AUTO_MAX_FALLS: 2048 on a CPU, 65536 on a GPU) and ``max_wall_s`` (1800 s,
+        600 s).  method: "cem", "sobol", "random" or "grid" (fallsweep.inverse.strategy).
+    seed: the search seed (replicate 0's; the others' derive from it).  replicates: R
+    independent searches pooled into the answer, their spread reported beside it (default
+    REPLICATES_CPU = 2 on a CPU, REPLICATES_GPU = 4 on a GPU; 1 for the grid);
+    replicate_backends: e.g. ["mjx", "native"], replicate r on backend r mod 2.
+    top_k: rows of ``ranked``.  unknown_facing: discrepancy invariant to left/right mirroring.
+    batch_size: falls per compiled call (default: the config's chunk_size, or CPU_BATCH on a
+    CPU).  rounds: CEM rounds of a fixed budget (default: min(MAX_ROUNDS, batches)).
+    elite_fraction: CEM elites.  posterior: "likelihood" (default) or "abc"
+    (fallsweep.inverse.posterior); ess_target: the likelihood rule's effective sample size;
+    accept_fraction / accept_threshold: the ABC rule.  nuisance: True (default), False or a
+    table of specs (module docstring).  A result whose best fall does not explain the evidence
+    warns (FitWarning); one whose mode ranking is not settled (the replicates disagree, or
+    the bands overlap) warns (RankingWarning) and says so in ``ranking``.
+    progress: one line per round on stderr.  devices / ray_address: where the chunks run, as
+    for fallsweep.sweep.run_sweep (every local device by default; the ranked table does not
+    depend on it).
     Raises fallsweep.errors.InputError, a ValueError (one line naming the argument or field),
     on bad input."""
     t_start = time.perf_counter()
+    # resolve: the inputs, the options, the prior, the strategy, the budget rule, the engines
     obs = resolve_observation(observation)
     cfg = resolve_config(space, config)
     check_mode_labels(cfg.space, "space.mode")     # a near-miss of walk_off/push/jump: refused
@@ -439,134 +679,138 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
                            unknown_facing=unknown_facing, batch_size=batch_size, rounds=rounds,
                            elite_fraction=elite_fraction, accept_fraction=accept_fraction,
                            accept_threshold=accept_threshold, posterior=posterior,
-                           ess_target=ess_target, nuisance=nuisance))
+                           ess_target=ess_target, nuisance=nuisance, replicates=replicates,
+                           replicate_backends=replicate_backends, max_falls=max_falls,
+                           max_wall_s=max_wall_s))
     added = sorted(nuisance_specs(cfg, o["nuisance"]))
     cfg = search_config(cfg, o["nuisance"])
     check_modes(cfg.space, "space")         # overlapping modes, labels without rules: warned
-    budget, seed, top_k = o["budget"], o["seed"], o["top_k"]
-    elite_fraction, accept_fraction = o["elite_fraction"], o["accept_fraction"]
-    rom = cfg.simulation.rom_set
-    specs = {k: dict(v) for k, v in cfg.space.items()}
-    marginals = [Marginal.of(k, v, rom) for k, v in specs.items() if spec_kind(v) != "fixed"]
-    if not marginals:
+    sspace = SearchSpace({k: dict(v) for k, v in cfg.space.items()}, cfg.simulation.rom_set)
+    if not sspace.marginals:
         fail("space", "nothing is swept; the prior needs at least one parameter with a "
                       "range, distribution, values or grid")
-
-    if method == "cem":
-        n_rounds = MAX_ROUNDS if rounds is None else check_int("rounds", rounds)
-        batch = check_int("batch_size", batch_size or _default_batch(cfg, budget, n_rounds))
-        sizes = round_sizes(budget, batch, n_rounds)
-    else:
-        batch = check_int("batch_size", batch_size or _default_batch(cfg, budget))
-        sizes = [budget]
+    plan = _plan(cfg, o, sspace, added)
     n_steps = int(round(cfg.simulation.duration_s / cfg.simulation.dt_s))
-    if ray_address is not None:
-        sc = Placement(None, cluster=scaleout.RayExecutor(ray_address, cfg, n_steps))
-    else:
-        sc = Placement(_engine(cfg), devices=scaleout.resolve_devices(devices))
     edge_x = cfg.environment.platform_edge_x_m
-    names = list(specs)
-    categorical = {k for k in names if parameter(k, rom).categorical}
 
-    def frame(cols: Mapping, n: int, offset: int) -> pd.DataFrame:
-        out = {"sample_id": np.arange(offset, offset + n, dtype=np.int64)}
-        for k in names:
-            v = cols[k] if k in cols else [specs[k]["value"]] * n
-            out[k] = np.asarray(v, dtype=object if k in categorical else float)
-        return pd.DataFrame(out)
+    def score(res: pd.DataFrame) -> pd.DataFrame:
+        return pd.concat([res, discrepancy(res, obs, unknown_facing=o["unknown_facing"],
+                                           datum_x_m=edge_x)], axis=1)
 
-    tables, proposals, timing, simulated = [], [], [], []
-    gauss, probs = prior_state(marginals)
-    proposal = Proposal(marginals, "prior")
-    mode_m = next((m for m in marginals if m.name == "mode"), None)
-    stratified = method == "cem" and mode_m is not None and len(mode_m.levels) >= 2
-    others = [m for m in marginals if m.name != "mode"]
-    stratum = ({str(lev): Proposal(others, "gauss", *prior_state(others))
-                for lev in mode_m.levels} if stratified else {})
-    grid_ranges = None
-    if method == "grid":
-        try:
-            rows0, grid_ranges = grid_specs(specs, marginals, budget, rom)
-        except InputError as exc:
-            if not added:
-                raise
-            raise InputError(f"{exc} (with the nuisance parameters {', '.join(added)}; "
-                             f"nuisance = false grids the prior as written)") from None
-        sizes = [len(rows0)]
-        proposal = Proposal(marginals, "uniform", gauss=grid_ranges)
+    # ask -> simulate -> score -> tell, round by round, R replicates together
+    sim = Simulator(plan["cfgs"], plan["backend_of"], n_steps, plan["batch"], devices,
+                    ray_address)
     try:
-        offset = 0
-        for r, n_r in enumerate(sizes):
-            t0 = time.perf_counter()
-            if method == "grid":
-                rows = rows0
-            elif r == 0:
-                plan = "sobol" if method in ("cem", "sobol") else "random"
-                rows = space_mod.sample(specs, plan, n_r, seed, rom)
-            else:
-                rows = frame(proposal.sample(n_r, np.random.default_rng([seed, r])), n_r, offset)
-            rows = rows.assign(sample_id=np.arange(offset, offset + len(rows), dtype=np.int64))
-            res, n_sim = _simulate(sc, rows, n_steps, batch)
-            simulated.append(n_sim)
-            scored = pd.concat([res, discrepancy(res, obs, unknown_facing=unknown_facing,
-                                                 datum_x_m=edge_x)], axis=1)
-            scored.insert(1, "search.round", r)
-            tables.append(scored)
-            proposals.append(proposal)
-            offset += len(rows)
-            so_far = pd.concat(tables, ignore_index=True)
-            usable = so_far[usable_rows(so_far)]
-            dt = time.perf_counter() - t0
-            timing.append(dt)
-            if progress:
-                best = usable["disc.total"].min() if len(usable) else float("nan")
-                print(f"round {r + 1}/{len(sizes)}: {n_sim} falls in {dt:.1f} s, best "
-                      f"D = {best:.3g}", file=sys.stderr)
-            if stratified and r < len(sizes) - 1:
-                for lev, prev in list(stratum.items()):
-                    sub = usable[usable["param.mode"].astype(str) == lev]
-                    n_el = max(min(MIN_ELITES, len(sub)), math.ceil(elite_fraction * len(sub)))
-                    elites = sub.sort_values("disc.total", kind="stable").head(n_el)
-                    if len(elites):
-                        stratum[lev] = refit(others, prev.gauss, prev.probs, elites)
-                proposal = Stratified(mode_m, stratum)
-            elif method == "cem" and r < len(sizes) - 1:
-                n_el = max(min(MIN_ELITES, len(usable)), math.ceil(elite_fraction * len(usable)))
-                elites = usable.sort_values("disc.total", kind="stable").head(n_el)
-                prev_g = gauss if proposal.kind == "prior" else proposal.gauss
-                prev_p = probs if proposal.kind == "prior" else proposal.probs
-                proposal = refit(marginals, prev_g, prev_p, elites) if len(elites) else proposal
+        loop = SearchLoop(plan["strategy"], plan["seeds"], plan["budget"], score,
+                          _accept_rule(o), progress=progress).run(sim)
     finally:
-        if sc.cluster is not None:
-            sc.cluster.close()
+        sim.close()
+    return summarize(loop, obs, cfg, o, plan, n_steps, t_start)
 
-    table = pd.concat(tables, ignore_index=True)
+
+def _plan(cfg: SweepConfig, o: Mapping, sspace: SearchSpace, added: list) -> dict:
+    """The search's strategy, replicates (seeds, backends and their configs), batch and budget
+    rule from the checked options ``o`` (one-line InputErrors for options that exclude each
+    other)."""
+    method, auto = o["method"], o["budget"] == "auto"
+    backends = list(o.get("replicate_backends") or [cfg.backend])
+    cfgs = {b: cfg if b == cfg.backend else load_config(cfg, [f"backend={b}"])
+            for b in dict.fromkeys(backends)}
+    platform = "cpu" if all(c.backend == "native" for c in cfgs.values()) \
+        else jax.default_backend()
+    n_rep = o.get("replicates")
+    if n_rep is None:
+        n_rep = 1 if method == "grid" else max(reps_mod.default_replicates(platform),
+                                               len(backends))
+    if method == "grid" and (n_rep > 1 or len(backends) > 1):
+        fail("replicates", f"{n_rep} replicates of a grid would repeat it (a grid has no "
+                           f"seed); use replicates = 1, or method cem, sobol or random")
+    if auto and method == "grid":
+        fail("budget", "\"auto\" adds rounds, a grid is one round: give a number of falls")
+    if auto and o.get("rounds") is not None:
+        fail("rounds", "a fixed number of rounds and budget = \"auto\" exclude each other")
+    for k in ("max_falls", "max_wall_s"):
+        if not auto and o.get(k) is not None:
+            fail(k, f"applies to budget = \"auto\" only (the budget is {o['budget']} falls)")
+    try:
+        strategy = make_strategy(method, sspace, budget=0 if auto else o["budget"],
+                                 elite_fraction=o["elite_fraction"])
+    except InputError as exc:
+        if not added or method != "grid":
+            raise
+        raise InputError(f"{exc} (with the nuisance parameters {', '.join(added)}; "
+                         f"nuisance = false grids the prior as written)") from None
+    if auto:
+        max_f = o["max_falls"] or reps_mod.AUTO_MAX_FALLS[platform]
+        batch = check_int("batch_size", o.get("batch_size") or
+                          _default_batch(cfg, max_f, MAX_ROUNDS))
+        size = batch * -(-n_rep * reps_mod.AUTO_ROUND_FALLS // batch)
+        rule = AutoBudget(size, max_f, o["max_wall_s"] or reps_mod.AUTO_MAX_WALL_S[platform],
+                          n_rep)
+        if max_f < n_rep:
+            fail("max_falls", f"{max_f} falls cannot give {n_rep} replicates one fall each")
+    else:
+        budget = o["budget"]
+        if method == "cem":
+            n_rounds = MAX_ROUNDS if o.get("rounds") is None else o["rounds"]
+            batch = check_int("batch_size", o.get("batch_size") or
+                              _default_batch(cfg, budget, n_rounds))
+            sizes = round_sizes(budget, batch, n_rounds)
+        else:
+            batch = check_int("batch_size", o.get("batch_size") or _default_batch(cfg, budget))
+            sizes = [len(strategy.grid[0])] if method == "grid" else [budget]
+        if min(sizes) < n_rep:
+            fail("budget", f"{budget} falls in rounds of {', '.join(map(str, sizes))} cannot "
+                           f"give each of {n_rep} replicates a fall a round; raise the budget "
+                           f"or lower replicates (or rounds)")
+        rule = FixedBudget(sizes)
+    return {"strategy": strategy, "seeds": reps_mod.replicate_seeds(o["seed"], n_rep),
+            "backend_of": [backends[r % len(backends)] for r in range(n_rep)],
+            "backends": backends if o.get("replicate_backends") else None, "cfgs": cfgs,
+            "platform": platform, "batch": batch, "budget": rule, "added": added}
+
+
+def summarize(loop: SearchLoop, obs, cfg: SweepConfig, o: Mapping, plan: Mapping,
+              n_steps: int, t_start: float) -> InverseResult:
+    """The result and its run record from the finished loop: the pooled posterior (every
+    replicate's falls under the mixture of all their proposals), the ranking, intervals and
+    evidence with the replicates' spread beside the bootstrap bands, the fit and the
+    settled rule (fallsweep.inverse.posterior, fallsweep.inverse.replicates)."""
+    strategy, states = loop.strategy, loop.states
+    marginals = strategy.marginals
+    table = pd.concat(loop.tables, ignore_index=True)
     flagged = table["status"].isin(FLAGGED_STATUS).to_numpy()
-    logw = log_weights(table, marginals, proposals, [len(t) for t in tables])
+    logw = _pooled_weights(table, strategy, states)
     table["search.flagged"] = flagged
     table["search.log_weight"] = logw
     if o["posterior"] == "abc":
-        post, eps = abc_posterior(table, logw, accept_fraction=accept_fraction,
-                                  accept_threshold=accept_threshold)
+        post, eps = abc_posterior(table, logw, accept_fraction=o["accept_fraction"],
+                                  accept_threshold=o["accept_threshold"])
         tau = float("nan")
     else:
         post, info = likelihood_posterior(table, logw, ess_target=o["ess_target"])
         eps, tau = float("nan"), info["tau"]
     table["search.accepted"] = table["sample_id"].isin(post["sample_id"]).to_numpy()
-    ranked = rank_candidates(table, top_k)
+    ranked = rank_candidates(table, o["top_k"])
 
+    mode_m = strategy.space.mode
     mode_levels = list(mode_m.levels) if mode_m is not None else []
     numeric = [m.name for m in marginals if not m.categorical]
-    ranges = {m.name: ((grid_ranges or {}).get(m.name) or
-                       ((m.lo, m.hi) if m.kind == "continuous" else (min(m.levels), max(m.levels))))
-              for m in marginals if not m.categorical}
-    intervals = credible_intervals(post, numeric, mode_levels, ranges)
+    ranges = strategy.ranges
+    reps = reps_mod.replicate_answers(
+        table, marginals, states, mode_levels, _accept_rule(o),
+        intervals={"names": numeric, "ranges": ranges, "ess_target": o["ess_target"],
+                   "accept_fraction": o["accept_fraction"],
+                   "accept_threshold": o["accept_threshold"]})
+    intervals = reps_mod.pool_intervals(credible_intervals(post, numeric, mode_levels, ranges),
+                                        reps)
     cat_probs = {}
     for m in marginals:
         if m.categorical:
             w = post["search.weight"].to_numpy(float)
             v = post[f"param.{m.name}"].astype(str).to_numpy()
             cat_probs[m.name] = {str(lev): float(w[v == str(lev)].sum()) for lev in m.levels}
+    specs = strategy.space.specs
     if "mode" in specs and spec_kind(specs["mode"]) == "fixed":
         cat_probs["mode"] = {specs["mode"]["value"]: 1.0}
     mode_probs = cat_probs.get("mode", {})
@@ -574,55 +818,73 @@ def inverse_search(observation, space=None, *, budget: int, method: str = "cem",
     if mode_m is not None and o["posterior"] == "likelihood" and len(post):
         prior_m = {str(lev): float(np.exp(mode_m.prior_logpdf([lev])[0]))
                    for lev in mode_m.levels}
-        evidence = mode_evidence(table, info["log_omega"], prior_m,
-                                 info["mode_tau"] or tau).to_dict("records")
+        evidence = reps_mod.pool_modes(mode_evidence(table, info["log_omega"], prior_m,
+                                                     info["mode_tau"] or tau)
+                                       .to_dict("records"), reps)
     fit = fit_check(table, obs)
     if not fit["explained"]:
-        warnings.warn(fit["message"], FitWarning, stacklevel=2)
-    ranking = ranking_check(evidence) if evidence else {}
+        warnings.warn(fit["message"], FitWarning, stacklevel=3)
+    ranking = reps_mod.convergence_check(evidence, reps) if evidence else {}
     if ranking and not ranking["settled"] and fit["explained"]:
-        warnings.warn(ranking["message"], RankingWarning, stacklevel=2)
+        warnings.warn(ranking["message"], RankingWarning, stacklevel=3)
     wall = time.perf_counter() - t_start
     w = post["search.weight"].to_numpy(float)
     statuses = table["status"].value_counts().to_dict()
+    timing = loop.timing
+    sim_s = float(sum(t["simulate_s"] for t in timing))
+    rule = {**loop.budget.state(), "rounds": len(loop.tables), "falls": int(len(table)),
+            "reached": loop.history[-1] if loop.history else {}}
     record = results_io.run_record(cfg, {
         "n_samples": int(len(table)),
-        "seeds": {"plan": cfg.seed, "search": seed},
+        "seeds": {"plan": cfg.seed, "search": o["seed"], "replicates": plan["seeds"]},
         "backend": cfg.backend,
-        "platform": "cpu" if cfg.backend == "native" else jax.default_backend(),
+        "platform": plan["platform"],
         "device": str(jax.devices()[0]),
         "n_steps": n_steps, "dt_s": cfg.simulation.dt_s,
         "inverse": {
-            "method": method, "budget": budget, "seed": seed, "top_k": top_k,
-            "batch_size": batch, "round_sizes": [len(t) for t in tables],
-            "n_simulated": int(sum(simulated)),
-            "unknown_facing": bool(unknown_facing), "elite_fraction": elite_fraction,
+            "method": o["method"], "budget": o["budget"], "seed": o["seed"],
+            "top_k": o["top_k"], "batch_size": plan["batch"],
+            "round_sizes": [len(t) for t in loop.tables],
+            "n_simulated": int(sum(loop.simulated)),
+            "unknown_facing": bool(o["unknown_facing"]),
+            "elite_fraction": o["elite_fraction"],
             "posterior": o["posterior"],
             "accept": {**({"rule": "likelihood", "tau": tau, "ess_target": o["ess_target"],
                            "sd_scale": math.sqrt(tau) if math.isfinite(tau) else None,
                            "mode_tau": info["mode_tau"], "tau_by_mode": info["tau_by_mode"],
                            "mode_ess": info["mode_ess"]}
                           if o["posterior"] == "likelihood" else
-                          {"rule": "threshold" if accept_threshold is not None else "quantile",
-                           "accept_fraction": accept_fraction, "min_accepted": MIN_ACCEPTED,
-                           "eps": eps}),
+                          {"rule": "threshold" if o["accept_threshold"] is not None
+                           else "quantile",
+                           "accept_fraction": o["accept_fraction"],
+                           "min_accepted": MIN_ACCEPTED, "eps": eps}),
                        "n_accepted": int(len(post)),
                        "ess": float(w.sum() ** 2 / np.sum(w ** 2)) if w.size else 0.0},
             "evidence": evidence,
             "fit": fit,
             "ranking": ranking,
-            "stratified": bool(stratified),
-            "nuisance": added,
+            "n_replicates": len(states),
+            "replicate_backends": plan["backends"],
+            "replicates": [{**{k: v for k, v in a.items() if k != "intervals"},
+                            "backend": plan["backend_of"][a["replicate"]],
+                            "round_sizes": list(states[a["replicate"]].sizes),
+                            "proposals": [q.state() for q in states[a["replicate"]].proposals]}
+                           for a in reps],
+            "mode_spread": reps_mod.mode_spread(reps, mode_levels),
+            "stopping": rule,
+            "history": loop.history,
+            "stratified": bool(strategy.stratified),
+            "nuisance": plan["added"],
             "flagged": {s: int(statuses.get(s, 0)) for s in FLAGGED_STATUS},
             "status_counts": {str(k): int(v) for k, v in statuses.items()},
-            "proposals": [q.state() for q in proposals],
             "observation": obs.to_dict(),
             "best": {"sample_id": int(ranked["sample_id"].iloc[0]) if len(ranked) else None,
                      "disc_total": float(ranked["disc.total"].iloc[0]) if len(ranked) else None},
         },
-        "timing": {"wall_s": wall, "rounds_s": timing, "simulate_s": float(sum(timing)),
-                   "falls_per_s": float(sum(simulated) / max(sum(timing), 1e-9)),
+        "timing": {"wall_s": wall, "rounds_s": [t["round_s"] for t in timing],
+                   "phases": timing, "simulate_s": sim_s,
+                   "falls_per_s": float(sum(loop.simulated) / max(sim_s, 1e-9)),
                    "note": "round 1 includes the compile unless the program was compiled "
-                           "or cached before"},
+                           "or cached before; simulate_s: the engine's calls alone"},
     })
     return InverseResult(ranked, post, intervals, mode_probs, record, table, cat_probs)
