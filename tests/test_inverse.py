@@ -663,10 +663,15 @@ def test_mode_rules_are_the_same_in_sweeps_and_in_the_inverse_search(fake_engine
 
     monkeypatch.setattr(S, "evaluate", spy)
     obs = Observation(positions={"head": {"x_m": 2.0, "sd_m": 0.2}})
-    S.inverse_search(obs, SCENE, budget=64, method="sobol", seed=3, batch_size=BATCH,
-                     nuisance=False)
+    res = S.inverse_search(obs, SCENE, budget=64, method="sobol", seed=3, batch_size=BATCH,
+                           nuisance=False)
     cfg = load_config(SCENE)
-    swept = space_mod.sample(cfg.space, "sobol", 64, 3, cfg.simulation.rom_set)
+    # every replicate draws its share of the prior with its own seed (replicate 0: the seed)
+    reps = res.record["inverse"]["replicates"]
+    assert [a["seed"] for a in reps] == S.replicate_seeds(3, len(reps)) and reps[0]["seed"] == 3
+    swept = pd.concat([space_mod.sample(cfg.space, "sobol", a["n"], a["seed"],
+                                        cfg.simulation.rom_set) for a in reps],
+                      ignore_index=True).drop(columns="sample_id")
     got = pd.concat(seen, ignore_index=True)
     pd.testing.assert_frame_equal(got[swept.columns].reset_index(drop=True),
                                   swept.reset_index(drop=True), check_dtype=False)

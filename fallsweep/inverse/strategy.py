@@ -43,7 +43,7 @@ from fallsweep import space as space_mod
 from fallsweep.inverse.posterior import usable_rows
 from fallsweep.inverse.proposal import (MIN_ELITES, Marginal, Proposal, Stratified, grid_specs,
                                         prior_state, refit)
-from fallsweep.space import parameter, spec_kind
+from fallsweep.space import parameter, spec_kind, validate_space
 
 __all__ = ["SearchSpace", "SearchState", "Strategy", "PriorSampling", "GridSearch", "CEM",
            "StratifiedCEM", "make_strategy", "round_seed", "elites_of"]
@@ -60,11 +60,17 @@ def round_seed(seed: int, r: int) -> int:
 
 @dataclass(frozen=True)
 class SearchSpace:
-    """The prior of a search: its specs {parameter: spec} (fixed ones included), the ROM set,
-    and the swept parameters as :class:`fallsweep.inverse.proposal.Marginal`."""
+    """The prior of a search: its specs {parameter: spec} (fixed ones included; made
+    canonical, fallsweep.space.validate_space), the ROM set, and the swept parameters as
+    :class:`fallsweep.inverse.proposal.Marginal`."""
 
     specs: Mapping
     rom_set: str = "seed"
+
+    def __post_init__(self):
+        object.__setattr__(self, "specs", validate_space(
+            {k: dict(v) if isinstance(v, Mapping) else v for k, v in self.specs.items()},
+            rom_set=self.rom_set))
 
     @property
     def names(self) -> list[str]:
