@@ -113,7 +113,7 @@ def _cmd_inverse(args) -> int:
         except ConfigError as exc:
             raise ConfigError(f"--set {exc}") from None
         case = type(case)(case.name, cfg, case.observation, case.options)
-    given = {k: getattr(args, k) for k in ("budget", "method", "seed")
+    given = {k: getattr(args, k) for k in ("budget", "method", "seed", "replicates")
              if getattr(args, k) is not None}
     opts = {**case.options, **check_options(given, "--")}
     out = Path(args.output_dir or case.config.output_dir) / case.name
@@ -134,15 +134,34 @@ def _cmd_inverse(args) -> int:
     with pd.option_context("display.width", 160, "display.max_columns", 20):
         print(res.ranked[show].head(5).to_string(index=False))
         if res.mode_probabilities:
-            band = {e["mode"]: (e["posterior_q05"], e["posterior_q95"])
-                    for e in res.record["inverse"].get("evidence") or []}
-            print("mode probabilities (bootstrap 5-95 %): " + ", ".join(
-                f"{k} {v:.2f}" + (f" ({band[k][0]:.2f}-{band[k][1]:.2f})" if k in band else "")
-                for k, v in res.mode_probabilities.items()))
+            # beside the bootstrap band, the replicates' spread and the answer's band holding
+            # both (fallsweep.inverse.replicates)
+            ev_by = {e["mode"]: e for e in res.record["inverse"].get("evidence") or []}
+            spread = inv.get("mode_spread") or {}
+
+            def band(k):
+                e, out = ev_by.get(k), []
+                if e:
+                    out.append(f"bootstrap {e['posterior_q05']:.2f}-{e['posterior_q95']:.2f}")
+                if k in spread and spread[k][0] is not None:
+                    out.append(f"replicates {spread[k][0]:.2f}-{spread[k][1]:.2f}")
+                if e and "band_lo" in e:
+                    out.append(f"band {e['band_lo']:.2f}-{e['band_hi']:.2f}")
+                return f" ({'; '.join(out)})" if out else ""
+            print(f"mode probabilities ({inv.get('n_replicates', 1)} replicates pooled): "
+                  + ", ".join(f"{k} {v:.2f}{band(k)}" for k, v in res.mode_probabilities.items()))
         ev = res.evidence
         if len(ev):
-            print(ev[["mode", "prior", "posterior", "two_ln_bf", "strength", "ess",
-                      "best_disc"]].to_string(index=False))
+            print(ev[[c for c in ("mode", "prior", "posterior", "band_lo", "band_hi",
+                                  "two_ln_bf", "strength", "ess", "best_disc")
+                      if c in ev.columns]].to_string(index=False))
+        reps = res.replicates
+        if len(reps):
+            print("replicates (independent searches, pooled above): " + "; ".join(
+                f"seed {int(r['seed'])}" + (f" {r['backend']}" if inv.get("replicate_backends")
+                                            else "")
+                + (f", {r['top']} first" if r["top"] is not None else "")
+                + f", best D {r['best_disc']:.3g}" for _, r in reps.iterrows()))
         allv = res.intervals
         iv = allv[allv["given_mode"] == "any"].copy()
         # where each parameter acts: a parameter a mode switches off (e.g. a walk-off's speed in
@@ -156,13 +175,19 @@ def _cmd_inverse(args) -> int:
             return "all" if len(m) == len(levels) else ",".join(m) or "none"
         iv["acts_in"] = [acts_in(p) for p in iv["parameter"]]
         print("credible intervals over the accepted falls in which each parameter acts "
-              "(mass: their share of the posterior)")
-        print(iv[["parameter", "mean", "q05", "q50", "q95", "n", "ess", "mass",
-                  "acts_in"]].to_string(index=False))
+              "(mass: their share of the posterior; band: the 90 % band holding the pooled "
+              "q05-q95 and every replicate's)")
+        print(iv[[c for c in ("parameter", "mean", "q05", "q50", "q95", "band_lo", "band_hi",
+                              "n", "ess", "mass", "acts_in") if c in iv.columns]]
+              .to_string(index=False))
     fit = res.fit
     print(("fit: " if fit["explained"] else "WARNING: ") + fit["message"])
     if res.ranking and fit["explained"]:
         print(("modes: " if res.ranking["settled"] else "WARNING: ") + res.ranking["message"])
+    stop = res.stopping
+    if stop.get("rule") == "auto":
+        print(f"budget auto: {stop['falls']} falls in {stop['rounds']} rounds; stopped: "
+              f"{stop['reason']}")
     t = res.record["timing"]
     acc = inv["accept"]
     modes = (f", mode probabilities at tau {acc['mode_tau']:g} (ESS {acc['mode_ess']:.1f})"
@@ -173,6 +198,15 @@ def _cmd_inverse(args) -> int:
     print(f"{inv['n_simulated']} falls ({inv['method']}, flagged {inv['flagged']}), {rule}, "
           f"{t['wall_s']:.0f} s; results: {out}")
     return 0
+
+
+def _budget(text: str):
+    """--budget: a number of falls or "auto" (anything else is checked, and refused in one
+    line, with the search's options: fallsweep.inverse.case.check_options)."""
+    try:
+        return int(text)
+    except ValueError:
+        return text
 
 
 def _cmd_demo(args) -> int:
@@ -280,8 +314,12 @@ def main(argv=None) -> int:
     inv = sub.add_parser("inverse", help="search the falls that reproduce an observed final "
                                          "posture (a case file: [sweep] prior + [observation])")
     inv.add_argument("case", help="path to a case TOML file (e.g. configs/cases/platform_3m.toml)")
-    inv.add_argument("--budget", type=int, default=None,
-                     help="simulated falls (default: the case's)")
+    inv.add_argument("--budget", type=_budget, default=None,
+                     help="simulated falls, all replicates together, or auto: rounds until "
+                          "the answer stops moving (default: the case's)")
+    inv.add_argument("--replicates", type=int, default=None,
+                     help="independent searches pooled into the answer, their spread reported "
+                          "(default: the case's, else 2 on a CPU, 4 on a GPU)")
     inv.add_argument("--method", default=None, choices=("cem", "sobol", "random", "grid"),
                      help="search method (default: the case's, else cem)")
     inv.add_argument("--seed", type=int, default=None, help="seed of the search")

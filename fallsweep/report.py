@@ -811,7 +811,8 @@ def _method_section(R, obs) -> str:
            "and all parameters; a mode switches off the parameters it excludes (walk_off: no "
            "push and no vertical launch; push: no own velocity; jump: no push), and a "
            "parameter switched off in a fall carries no information about it.  Falls that "
-           "went numerically unstable or penetrated the ground are never ranked."),
+           "went numerically unstable or penetrated the ground are never ranked."
+           + _replicates_text(inv)),
         _p("3. Posterior.  Every simulated fall is weighted by its likelihood under the "
            "declared uncertainties, exp(-D / 2 tau), times prior / proposal density (the "
            "deterministic mixture over all rounds and mode strata, as in AMIS, Cornuet et al. "
@@ -849,7 +850,15 @@ def _method_section(R, obs) -> str:
              ("falls simulated", inv.get("n_simulated")),
              ("falls per round", ", ".join(str(r) for r in rounds)),
              ("batch size", inv.get("batch_size")), ("elite fraction", inv.get("elite_fraction")),
-             ("search seed", inv.get("seed")), ("facing unknown", inv.get("unknown_facing")),
+             ("search seed", inv.get("seed")),
+             ("replicate searches", inv.get("n_replicates", 1)),
+             ("replicate seeds", ", ".join(str(a.get("seed")) for a in
+                                           inv.get("replicates") or []) or inv.get("seed")),
+             *((("replicate backends", ", ".join(inv["replicate_backends"])),)
+               if inv.get("replicate_backends") else ()),
+             ("budget rule", (inv.get("stopping") or {}).get("rule", "fixed")),
+             ("the search stopped because", (inv.get("stopping") or {}).get("reason")),
+             ("facing unknown", inv.get("unknown_facing")),
              ("posterior rule", acc.get("rule")),
              *((("tau (of the most probable mode)" if acc.get("mode_tau") else "tau",
                  acc.get("tau")),
@@ -869,6 +878,54 @@ def _method_section(R, obs) -> str:
     return "".join(parts)
 
 
+def _replicates_text(inv: Mapping) -> str:
+    """Step 2's sentences on the replicate searches and the budget rule (records before issue
+    34: one search, a fixed budget; nothing is said)."""
+    reps = inv.get("replicates") or []
+    if not reps:
+        return ""
+    n = len(reps)
+    out = (f"  {n} independent replicate search{'es' if n != 1 else ''} (seeds "
+           f"{', '.join(str(a.get('seed')) for a in reps)}"
+           + (f"; backends {', '.join(a.get('backend', '') for a in reps)}"
+              if inv.get("replicate_backends") else "")
+           + ") ran side by side, their falls of each round simulated together; the answer "
+           "pools every replicate's falls (weighted by the mixture of all their proposals), "
+           "and every mode probability and interval is given with the spread of the "
+           "replicates' own answers beside the bootstrap band: the band of the answer holds "
+           "both (fallsweep/inverse/replicates.py).  The ranking is called settled only when "
+           "every replicate ranks the same mode first and the bands separate; the replicates "
+           "measure the search's own noise, which the bootstrap of the simulated falls cannot "
+           "see.")
+    stop = inv.get("stopping") or {}
+    if stop.get("rule") == "auto":
+        out += (f"  Budget \"auto\": rounds of {stop.get('round_size')} falls were added until "
+                f"every replicate's mode probabilities lay within +-{_fmt(stop.get('agree'))} "
+                f"of the pooled ones and the top mode's best D fell by less than "
+                f"{_fmt(stop.get('d_stall'))} over a round (after at least "
+                f"{stop.get('min_rounds')} rounds), at most {stop.get('max_falls')} falls and "
+                f"{_fmt(stop.get('max_wall_s'))} s; it stopped after {stop.get('falls')} falls "
+                f"in {stop.get('rounds')} rounds: {stop.get('reason')}.")
+    return out
+
+
+def _replicates_table(R, levels) -> str:
+    reps = R.record["inverse"].get("replicates") or []
+    if not reps:
+        return ""
+    rows = []
+    for a in reps:
+        probs = a.get("mode_probabilities") or {}
+        best = [v for v in (a.get("best_disc") or {}).values() if v is not None]
+        rows.append((a.get("replicate"), a.get("seed"), a.get("backend"), a.get("n"),
+                     a.get("top") or "\u2014",
+                     *(_num(probs.get(lev), 3, f"{probs[lev]:.3f}")
+                       if probs.get(lev) is not None else "\u2014" for lev in levels),
+                     _num(min(best)) if best else "\u2014"))
+    return _table(("replicate", "seed", "backend", "falls", "first mode",
+                   *(f"P({lev})" for lev in levels), "best D"), rows, id_="replicates-table")
+
+
 def _mode_levels(R) -> list:
     spec = (R.record.get("config") or {}).get("space", {}).get("mode")
     if isinstance(spec, Mapping) and "values" in spec:
@@ -886,6 +943,8 @@ def _modes_section(R, obs) -> tuple[str, dict]:
     levels = _mode_levels(R)
     if "param.mode" in R.all.columns and len(levels) > 1:
         boot = mode_bootstrap(R.all, R.record, levels)
+        spread = R.record["inverse"].get("mode_spread") or {}
+        ev_by = {e["mode"]: e for e in R.record["inverse"].get("evidence") or []}
         post = R.posterior
         w = post["search.weight"].to_numpy(float) if len(post) else np.zeros(0)
         lab = post["param.mode"].astype(str).to_numpy() if len(post) else np.zeros(0, str)
@@ -898,12 +957,22 @@ def _modes_section(R, obs) -> tuple[str, dict]:
             ess_m = float(wm.sum() ** 2 / np.sum(wm ** 2)) if n_m else 0.0
             pc = min(max(round(p, 12), 0.0), 1.0) if math.isfinite(p) else p
             se = math.sqrt(pc * (1 - pc) / ess_p) if ess_p > 0 and math.isfinite(pc) else None
+            r_lo, r_hi = (spread.get(lev) or [None, None])
+            e = ev_by.get(lev) or {}
+            b_lo = e.get("band_lo", min(lo, r_lo) if r_lo is not None else lo)
+            b_hi = e.get("band_hi", max(hi, r_hi) if r_hi is not None else hi)
+
+            def num3(v):
+                return _num(v, 3, f"{v:.3f}") if v is not None and math.isfinite(v) else "\u2014"
             rows.append((lev, _num(1.0 / len(levels)), _num(p, 3, f"{p:.3f}"),
                          _num(lo, 3, f"{lo:.3f}"), _num(hi, 3, f"{hi:.3f}"),
+                         num3(r_lo), num3(r_hi), num3(b_lo), num3(b_hi),
                          _num(se, 2) if se is not None else "\u2014", n_m, _num(ess_m)))
         parts += [
             _table(("mode", "prior probability", "posterior probability",
-                    "bootstrap 5 %", "bootstrap 95 %", "sd from ESS, sqrt(p(1-p)/ESS)",
+                    "bootstrap 5 %", "bootstrap 95 %", "replicates lowest",
+                    "replicates highest", "band low", "band high",
+                    "sd from ESS, sqrt(p(1-p)/ESS)",
                     "accepted falls of the mode", "ESS within the mode"), rows,
                    id_="mode-table"),
             _p((f"Posterior probability: the mode's share of the weight at tau = "
@@ -918,7 +987,11 @@ def _modes_section(R, obs) -> tuple[str, dict]:
                "5-95 % range is the Monte Carlo error of the estimate given these simulated "
                "falls (the CEM proposals held fixed).  It does not contain the model's error "
                "(Section 2) nor the influence of the prior: with another prior the "
-               "probabilities change.")]
+               "probabilities change.  Replicates: the lowest and highest probability that "
+               "the independent replicate searches gave on their own (Section 3, step 2); the "
+               "band holds the bootstrap range and the replicates' range, and is the "
+               "answer's uncertainty from the search itself.")]
+        parts.append(_replicates_table(R, levels))
         ranking = R.record["inverse"].get("ranking") or {}
         if ranking:       # fallsweep.inverse.posterior.ranking_check
             parts.append(_p(("Ranking: " if ranking["settled"] else "Warning: ")
@@ -1053,15 +1126,20 @@ def _intervals_section(R) -> str:
     for _, r in iv.iterrows():
         rows.append((r["parameter"], _param_unit(r["parameter"], rom), r["given_mode"],
                      _num(r["mean"]), _num(r["sd"]), _num(r["q05"]), _num(r["q50"]),
-                     _num(r["q95"]), int(r["n"]), _num(r["ess"]), _num(r["mass"]),
-                     _num(r.get("prior_lo")), _num(r.get("prior_hi"))))
+                     _num(r["q95"]), _num(r.get("band_lo", r["q05"])),
+                     _num(r.get("band_hi", r["q95"])), int(r["n"]), _num(r["ess"]),
+                     _num(r["mass"]), _num(r.get("prior_lo")), _num(r.get("prior_hi"))))
     parts = [_p("Weighted posterior summaries of every swept numeric parameter over the accepted "
                 "falls in which it acts (given mode 'any'), and within each mode.  n: accepted "
                 "falls summarised; ESS: their effective sample size; mass: their share of the "
                 "posterior weight.  A parameter that a mode switches off has no interval in that "
-                "mode (\u2014).  Intervals from few falls (small ESS) are rough."),
+                "mode (\u2014).  Intervals from few falls (small ESS) are rough.  Band: the "
+                "90 % band of the answer, from the lowest 5 % to the highest 95 % quantile of "
+                "the pooled posterior and of every replicate search's own (the search's noise "
+                "included)."),
              _table(("parameter", "unit", "given mode", "mean", "sd", "5 %", "median", "95 %",
-                     "n", "ESS", "mass", "prior low", "prior high"), rows,
+                     "band low", "band high", "n", "ESS", "mass", "prior low", "prior high"),
+                    rows,
                     id_="intervals-table")]
     if len(R.posterior):
         from fallsweep.viz import plots
@@ -1238,9 +1316,18 @@ def _inverse_report(d: Path, k: int, render: bool) -> str:
     mp = R.mode_probabilities
     summary_items = []
     if mp:
+        band = {e["mode"]: e for e in R.record["inverse"].get("evidence") or []
+                if e.get("band_lo") is not None}
         summary_items.append("Mode probabilities (posterior given this model and prior, "
                              "Section 4): "
-                             + ", ".join(f"{m} {p:.3f}" for m, p in mp.items()) + ".")
+                             + ", ".join(f"{m} {p:.3f}" + (
+                                 f" (band {band[m]['band_lo']:.2f}-{band[m]['band_hi']:.2f})"
+                                 if m in band else "") for m, p in mp.items()) + ".")
+    ranking = R.record["inverse"].get("ranking") or {}
+    if ranking:          # the settled rule over the replicates (fallsweep.inverse.replicates)
+        summary_items.append(("Ranking settled: " if ranking.get("settled") else
+                              "Search NOT CONVERGED, the ranking is not settled: ")
+                             + ranking["message"] + ".")
     summary_items.append(("Fit check passed: the best simulated fall explains the evidence "
                           "within its declared uncertainties." if fc["passed"] else
                           "Fit check FAILED: no simulated fall explains the evidence within "

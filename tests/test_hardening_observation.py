@@ -382,6 +382,10 @@ def test_replay_of_inverse_rows_checks_first_round_and_support(inverse_tables, t
     assert rp.exact and rp.inputs_checked.startswith("plan: draw 0 of the search's first")
     rp = replay(table, 5)
     assert rp.exact and rp.inputs_checked.startswith("support")
+    # the second replicate's first-round draws are its own seed's (issue 34)
+    assert df["search.replicate"].tolist()[:4] == [0, 0, 1, 1]
+    rp = replay(table, 2)
+    assert rp.exact and rp.inputs_checked.startswith("plan: draw 2 of the search's first")
 
     def moved(df):
         df.loc[5, "param.pitch_deg"] = 45.0

@@ -208,6 +208,19 @@ def test_mode_probabilities_match_the_tables(page, case_dir):
     # the ranking check's verdict, as the search recorded it
     ranking = rec["inverse"]["ranking"]
     assert ranking and html.escape(ranking["message"]) in text
+    # the replicates (issue 34): each one's answer, and the band holding theirs and the
+    # bootstrap's; the summary gives the convergence verdict
+    reps = rec["inverse"]["replicates"]
+    assert len(tree.tables["replicates-table"]) - 1 == len(reps) == rec["inverse"]["n_replicates"]
+    assert [int(c["text"]) for c in column(tree, "replicates-table", "seed")] == \
+        [a["seed"] for a in reps]
+    b_lo, b_hi = column(tree, "mode-table", "band low"), column(tree, "mode-table", "band high")
+    for m, a, b, c, d in zip(modes, lo, hi, b_lo, b_hi):
+        ps = [r["mode_probabilities"][m] for r in reps]
+        assert float(c["value"]) <= min(float(a["value"]), *ps) + 1e-12
+        assert float(d["value"]) >= max(float(b["value"]), *ps) - 1e-12
+    verdict = "Ranking settled: " if ranking["settled"] else "Search NOT CONVERGED"
+    assert verdict in text.split('id="summary"')[1].split("</div>")[0]
 
 
 def test_intervals_and_ranked_numbers_match_the_tables(page, case_dir):
@@ -219,12 +232,15 @@ def test_intervals_and_ranked_numbers_match_the_tables(page, case_dir):
     heads = [c["text"] for c in tree.tables["intervals-table"][0]]
     for (_, r), cells in zip(iv.iterrows(), rows):
         assert cells[0]["text"] == r["parameter"] and cells[2]["text"] == r["given_mode"]
-        for q, h in (("q05", "5 %"), ("q50", "median"), ("q95", "95 %")):
+        for q, h in (("q05", "5 %"), ("q50", "median"), ("q95", "95 %"),
+                     ("band_lo", "band low"), ("band_hi", "band high")):
             v = cells[heads.index(h)]["value"]
             if np.isfinite(r[q]):
                 assert float(v) == r[q]
             else:
                 assert v == ""
+        if np.isfinite(r["q05"]):           # the answer's band holds the pooled interval
+            assert r["band_lo"] <= r["q05"] and r["band_hi"] >= r["q95"]
     ranked = pd.read_parquet(case_dir / "ranked.parquet")
     d = column(tree, "candidates-table", "D")
     assert len(d) == 3                                                    # k = 3

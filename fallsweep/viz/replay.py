@@ -251,6 +251,16 @@ def pick_row(table, spec: str) -> int:
     return int(np.flatnonzero(df.index == (ok.idxmin() if how == "min" else ok.idxmax()))[0])
 
 
+def _row_backend(df: pd.DataFrame, rec: dict, row: int) -> str | None:
+    """The backend of an inverse search's replicate that simulated ``row`` (None: the
+    config's; fallsweep.inverse.search, ``replicate_backends``)."""
+    reps = (rec.get("inverse") or {}).get("replicates") or []
+    if "search.replicate" not in df.columns or not reps:
+        return None
+    r = int(df["search.replicate"].iloc[row])
+    return reps[r].get("backend") if 0 <= r < len(reps) else None
+
+
 def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False) -> Replay:
     """Re-simulate row ``row`` of the results table ``table`` (path or run folder) and return
     its :class:`Replay` (trajectory sampled every ``every`` steps)."""
@@ -265,7 +275,9 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     platform = rec.get("platform")
     if platform is None and rec.get("backend") not in (None, "mjx", "native"):
         platform = rec.get("backend")
-    mjx_run = rec.get("config", {}).get("backend", "mjx") == "mjx"
+    # an inverse search's replicate may have run on another backend (replicate_backends)
+    backend = _row_backend(df, rec, row) or rec.get("config", {}).get("backend", "mjx")
+    mjx_run = backend == "mjx"
     if mjx_run and platform is not None and platform != jax.default_backend():
         raise ReplayError(f"{path}: simulated with MJX on {platform!r}, this process runs "
                           f"JAX on {jax.default_backend()!r}; replay on the run's platform")
@@ -274,6 +286,8 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     except ValueError as exc:
         raise ReplayError(f"{path}: its recorded config is not valid here ({exc})") from None
     _check_config_hash(path, rec, cfg)
+    if backend != cfg.backend:
+        cfg = load_config(cfg, [f"backend={backend}"])
     inverse = "inverse" in rec
     if inverse:
         chunk = int(rec["inverse"].get("batch_size", rec.get("chunk_size_resolved", 1)))
@@ -401,9 +415,17 @@ def _check_rows(path, df: pd.DataFrame, rec: dict, cfg, row: int, inverse: bool,
     method = inv.get("method")
     if sizes and method in ("cem", "sobol", "random") and sid < int(sizes[0]):
         plan = "sobol" if method in ("cem", "sobol") else "random"
-        first = space_mod.sample(specs, plan, int(sizes[0]), int(inv.get("seed", 0)),
-                                 cfg.simulation.rom_set)
-        _same_params(path, where, one, first.iloc[[sid]].reset_index(drop=True),
+        # the first round: each replicate's own draws in turn, on its own seed (records
+        # before issue 34: one search on the seed)
+        start, seed, n0 = 0, int(inv.get("seed", 0)), int(sizes[0])
+        for a in inv.get("replicates") or []:
+            n_r = int((a.get("round_sizes") or [0])[0])
+            if sid < start + n_r:
+                seed, n0 = int(a["seed"]), n_r
+                break
+            start += n_r
+        first = space_mod.sample(specs, plan, n0, seed, cfg.simulation.rom_set)
+        _same_params(path, where, one, first.iloc[[sid - start]].reset_index(drop=True),
                      "the prior's first-round draw")
         return f"plan: draw {sid} of the search's first round (float64, exact)"
     samples = _samples_of(one).reset_index(drop=True)
