@@ -25,13 +25,33 @@ prior already names it (then the prior's spec is kept, a fixed value included):
 ``nuisance=False`` searches the prior as written; a table {parameter: spec} replaces the
 defaults.
 
-This module is the search loop: where the chunks run (:class:`Placement`: every local device,
-or a Ray cluster), :func:`evaluate` (the engine's chunks of one fixed batch size), the rounds
-and the run record.  Its parts, one job each:
+This module is the search loop, in the shape of evosax's strategies (Lange 2022)::
 
-* fallsweep.inverse.proposal: the methods (cem, sobol, random, grid), the prior, the CEM
-  proposals and the importance weights;
-* fallsweep.inverse.posterior: ranking, the ABC posterior (the rule) and credible intervals;
+    resolve   inverse_search: the inputs, the options, the prior (SearchSpace), the strategy
+              (fallsweep.inverse.strategy), the replicates' seeds and backends, the batch and
+              the budget rule (FixedBudget, or AutoBudget for budget = "auto")
+    ask       SearchLoop.ask: every replicate's candidates of the round, one table
+    simulate  Simulator: ONE call on the concatenated candidates of all replicates (one per
+              backend with replicate_backends), through evaluate, the engine's chunks of one
+              fixed batch size, on every local device or a Ray cluster (Placement)
+    score     the discrepancy of every simulated fall (fallsweep.inverse.discrepancy)
+    tell      SearchLoop.tell: each replicate its own scored falls (strategy.tell), and the
+              round's summary the budget rule reads (fallsweep.inverse.replicates)
+    summarize summarize: the pooled posterior, ranking, intervals, evidence, fit and settled
+              rule with the replicates' spread, and the run record
+
+Replicates (``replicates``, default 2 on a CPU and 4 on a GPU; fallsweep.inverse.replicates
+gives the rules and their sources) are R states of one strategy; their falls of a round are
+simulated together, so that on a GPU a round is one R x round-size batch, and the loop never
+calls the engine itself: :class:`SearchLoop` asks and is told, the boundary an engine that
+keeps its lanes busy across rounds can drive.  Engines are built once per process for each
+scenario, keyed by fallsweep.scenario.scenario_key.  Its parts, one job each:
+
+* fallsweep.inverse.strategy: the methods as init / ask / tell strategies over explicit state;
+* fallsweep.inverse.proposal: the prior, the CEM proposals and the importance weights;
+* fallsweep.inverse.posterior: ranking, the posterior rules, evidence, fit and intervals;
+* fallsweep.inverse.replicates: replicate seeds and answers, pooling, the settled rule and the
+  auto budget;
 * fallsweep.inverse.case: case files, the search options and the inputs of a call;
 * fallsweep.space.modes: the fall-mode rules (which parameters act in which mode), applied
   before anything is simulated.
@@ -75,8 +95,7 @@ from fallsweep.inverse import replicates as reps_mod
 from fallsweep.inverse.posterior import (ESS_TARGET, FLAGGED_STATUS, MIN_ACCEPTED, MODE_TAU,
                                          QUANTILES, abc_posterior, credible_intervals,
                                          fit_check, likelihood_posterior, mode_evidence,
-                                         rank_candidates, ranking_check, rule_shares,
-                                         usable_rows)
+                                         rank_candidates, rule_shares, usable_rows)
 from fallsweep.inverse.proposal import MAX_ROUNDS, MIN_ELITES, log_weights, round_sizes, \
     split_counts
 from fallsweep.inverse.replicates import REPLICATES_CPU, REPLICATES_GPU, replicate_seeds
@@ -90,7 +109,8 @@ __all__ = ["inverse_search", "InverseResult", "evaluate", "Placement", "CPU_BATC
            "abc_posterior", "credible_intervals", "FLAGGED_STATUS", "MIN_ACCEPTED", "QUANTILES",
            "load_case", "check_options", "Case", "CASE_KEYS", "CASE_OPTIONS", "METHODS",
            "MAX_ROUNDS", "MIN_ELITES", "NUISANCE", "nuisance_specs", "search_config",
-           "FitWarning", "RankingWarning"]
+           "FitWarning", "RankingWarning", "SearchLoop", "Simulator", "FixedBudget",
+           "AutoBudget", "summarize", "replicate_seeds", "REPLICATES_CPU", "REPLICATES_GPU"]
 
 #: falls per batched call on a CPU when the config's chunk_size is "auto"
 CPU_BATCH = 32
@@ -675,6 +695,7 @@ def inverse_search(observation, space=None, *, budget, method: str = "cem", seed
     obs = resolve_observation(observation)
     cfg = resolve_config(space, config)
     check_mode_labels(cfg.space, "space.mode")     # a near-miss of walk_off/push/jump: refused
+    # (checks of the user's own prior go here, before the nuisance parameters are added)
     o = check_options(dict(budget=budget, method=method, seed=seed, top_k=top_k,
                            unknown_facing=unknown_facing, batch_size=batch_size, rounds=rounds,
                            elite_fraction=elite_fraction, accept_fraction=accept_fraction,
