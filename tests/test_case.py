@@ -39,6 +39,16 @@ def test_a_minimal_case_takes_the_defaults(tmp_path):
     assert case.config.name == "minimal" and case.observation.label.value == "prone"
 
 
+def test_replicate_and_auto_budget_options_of_a_case_file(tmp_path):
+    p = tmp_path / "auto.toml"
+    p.write_text(GOOD + '[inverse]\nbudget = "auto"\nmax_falls = 512\nmax_wall_s = 120\n'
+                        'replicates = 3\nreplicate_backends = ["mjx", "native"]\n')
+    o = load_case(p).options
+    assert (o["budget"], o["max_falls"], o["max_wall_s"], o["replicates"]) == ("auto", 512,
+                                                                              120.0, 3)
+    assert o["replicate_backends"] == ["mjx", "native"]
+
+
 def test_bad_observation_in_a_case_file_names_the_table(tmp_path):
     p = tmp_path / "case.toml"
     p.write_text('[sweep]\n[observation.positions]\nhead = { x_m = 1.0, sd_m = -1.0 }\n')
@@ -55,6 +65,13 @@ BAD_CASES = [
     (GOOD.replace("[0.0, 1.0]", "[0.0, 99.0]"), "sweep.space.vx_mps.range", "exceeds the allowed"),
     (GOOD + '[inverse]\nbudget = 0\n', "inverse.budget", "integer >= 1"),
     (GOOD + '[inverse]\nmethod = "anneal"\n', "inverse.method", "allowed: cem"),
+    (GOOD + '[inverse]\nbudget = "lots"\n', "inverse.budget", 'integer >= 1 or "auto"'),
+    (GOOD + '[inverse]\nbudget = "auto"\nrounds = 2\n', "inverse.rounds", "exclude each other"),
+    (GOOD + '[inverse]\nbudget = 64\nmax_falls = 512\n', "inverse.max_falls",
+     'applies to budget = "auto" only'),
+    (GOOD + '[inverse]\nreplicates = 0\n', "inverse.replicates", "integer >= 1"),
+    (GOOD + '[inverse]\nreplicate_backends = ["gpu"]\n', "inverse.replicate_backends",
+     "mjx, native"),
     (GOOD + '[inverse]\nbudgte = 5\n', "inverse.budgte", "unknown option"),
     (GOOD + '[inverse]\naccept_fraction = 1.5\n', "inverse.accept_fraction", "(0, 1]"),
     (GOOD + '[inverse]\nelite_fraction = 1.0\n', "inverse.elite_fraction", "(0, 1)"),

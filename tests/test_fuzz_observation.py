@@ -448,6 +448,10 @@ BAD_OPTIONS = {
     "elite_fraction": [0, 1, 1.5, -0.2, math.nan, "0.2"],
     "accept_fraction": [0, 1.01, math.nan, math.inf, "0.2"],
     "accept_threshold": [-1, math.nan, math.inf, "0", True, -10 ** 400],
+    "replicates": [0, -2, 1.5, "2", True],
+    "replicate_backends": ["mjx", [], ["gpu"], ["native", 1], 2],
+    "max_falls": [0, 1.5, "100", 100],          # 100: with a fixed budget, auto's cap is refused
+    "max_wall_s": [0, -1.0, math.nan, math.inf, "60", 60],
 }
 RULES = ("walk_off", "push", "jump")
 GOOD_MODES = ["slip", "backward", "trip", "stumble", "faint", "lateral", "bump", "rush",

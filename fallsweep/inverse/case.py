@@ -162,6 +162,15 @@ def check_options(opts: Mapping, prefix: str = "") -> dict:
         if not ok:
             fail(f"{prefix}max_wall_s", f"expected a number of seconds > 0, got {_short(w)}")
         out["max_wall_s"] = float(w)
+    if "budget" in out:                    # options that apply to one kind of budget only
+        auto = out["budget"] == "auto"
+        for k in ("max_falls", "max_wall_s"):
+            if out.get(k) is not None and not auto:
+                fail(prefix + k, f"applies to budget = \"auto\" only (the budget is "
+                                 f"{out['budget']} falls)")
+        if auto and out.get("rounds") is not None:
+            fail(prefix + "rounds", "a fixed number of rounds and budget = \"auto\" exclude "
+                                    "each other")
     b = out.get("replicate_backends")
     if b is not None:
         if isinstance(b, str) or not isinstance(b, (list, tuple)) or not b \
