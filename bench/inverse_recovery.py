@@ -140,8 +140,13 @@ def evaluate_case(name, mode, height, row, extra, args):
                                       landing_sd_m=args.landing or None)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        auto = {k: v for k, v in (("max_falls", args.max_falls), ("max_wall_s", args.max_wall_s))
+                if v is not None}
         res = S.inverse_search(obs, scene(height, args.backend, args.batch), budget=args.budget,
-                               seed=args.seed, batch_size=args.batch)
+                               seed=args.seed, batch_size=args.batch,
+                               replicates=args.replicates,
+                               replicate_backends=(args.replicate_backends.split(",")
+                                                   if args.replicate_backends else None), **auto)
     if args.tables_dir:
         d = Path(args.tables_dir)
         d.mkdir(parents=True, exist_ok=True)
@@ -172,7 +177,9 @@ def evaluate_case(name, mode, height, row, extra, args):
            "evidence": res.evidence.to_dict("records"), "ranking": res.ranking,
            "tau": res.record["inverse"]["accept"]["tau"],
            "ess": res.record["inverse"]["accept"]["ess"],
-           "flagged": res.record["inverse"]["flagged"], "wall_s": time.perf_counter() - t0}
+           "flagged": res.record["inverse"]["flagged"],
+           "n_falls": int(len(res.all)), "replicates": res.replicates.to_dict("records"),
+           "stopping": res.stopping, "wall_s": time.perf_counter() - t0}
     if truth is not None:
         best = res.ranked.iloc[0]
         out["best_mode"] = str(best["param.mode"])
@@ -194,6 +201,8 @@ def evaluate_case(name, mode, height, row, extra, args):
                 continue
             cov.append({"parameter": p, "truth": float(true), "q05": float(r["q05"]),
                         "q95": float(r["q95"]), "inside": bool(r["q05"] <= true <= r["q95"]),
+                        "band_lo": float(r["band_lo"]), "band_hi": float(r["band_hi"]),
+                        "inside_band": bool(r["band_lo"] <= true <= r["band_hi"]),
                         "width_share": float(r["width_share"]),
                         "nuisance": p in nuis})
         out["intervals"] = cov
@@ -211,6 +220,9 @@ def summarise(rows):
         "coverage_all": float(np.mean([c["inside"] for c in ivs])) if ivs else None,
         "coverage_initial_conditions": float(np.mean([c["inside"] for c in main_ivs]))
         if main_ivs else None,
+        "band_coverage_initial_conditions":       # the answer's band, replicates included
+            float(np.mean([c["inside_band"] for c in main_ivs]))
+            if main_ivs and all("inside_band" in c for c in main_ivs) else None,
         "n_intervals": len(ivs),
         "median_width_share": float(np.median([c["width_share"] for c in ivs])) if ivs else None,
         "median_width_share_initial_conditions":
@@ -221,13 +233,23 @@ def summarise(rows):
         "ranking_settled": sum(bool((r.get("ranking") or {}).get("settled")) for r in real),
         "ranking_settled_and_right": sum(bool((r.get("ranking") or {}).get("settled"))
                                          and r["true_mode_first"] for r in real),
+        "ranking_settled_and_wrong": sum(bool((r.get("ranking") or {}).get("settled"))
+                                         and not r["true_mode_first"] for r in real),
         "impossible_flagged": all(not r["explained"] for r in rows if r["mode"] == "none"),
     }
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--budget", type=int, default=512)
+    ap.add_argument("--budget", type=lambda t: t if t == "auto" else int(t), default=512,
+                    help="falls a case, all replicates together, or auto")
+    ap.add_argument("--replicates", type=int, default=None,
+                    help="replicate searches (default: the search's, 2 on a CPU, 4 on a GPU)")
+    ap.add_argument("--replicate-backends", default="",
+                    help="e.g. mjx,native: replicate r on backend r mod 2")
+    ap.add_argument("--max-falls", type=int, default=None, help="--budget auto: cap in falls")
+    ap.add_argument("--max-wall-s", type=float, default=None,
+                    help="--budget auto: cap in wall time (s)")
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--backend", default="native", choices=("native", "mjx"))
     ap.add_argument("--seed", type=int, default=0, help="search seed")
@@ -252,6 +274,8 @@ def main():
             "processor": platform.processor() or platform.machine(),
             "device": str(jax.devices()[0]), "backend": args.backend, "budget": args.budget,
             "batch": args.batch, "search_seed": args.seed, "case_seed": SEED,
+            "replicates": args.replicates, "replicate_backends": args.replicate_backends,
+            "max_falls": args.max_falls, "max_wall_s": args.max_wall_s,
             "landmarks": args.landmarks, "first_impact_confidence": args.first_impact,
             "landing_sd_m": args.landing,
             "command": " ".join(sys.argv)}

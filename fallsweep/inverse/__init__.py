@@ -3,9 +3,13 @@
 * fallsweep.inverse.observation: what an investigator measured, with its uncertainty;
 * fallsweep.inverse.discrepancy: the distance of every simulated fall to that evidence;
 * fallsweep.inverse.case: case files, the search options, the inputs of a search;
-* fallsweep.inverse.proposal: the methods, the prior, the CEM proposals, importance weights;
-* fallsweep.inverse.posterior: ranking, the ABC posterior and credible intervals;
-* fallsweep.inverse.search: the search loop (devices, Ray, rounds, run record).
+* fallsweep.inverse.proposal: the prior, the CEM proposals, importance weights;
+* fallsweep.inverse.strategy: the methods as init / ask / tell strategies over explicit state;
+* fallsweep.inverse.posterior: ranking, the posterior rules, evidence and credible intervals;
+* fallsweep.inverse.replicates: replicate searches, their spread, the settled rule, the auto
+  budget;
+* fallsweep.inverse.search: the search loop (resolve, ask, simulate, score, tell; devices,
+  Ray, the run record).
 
 The fall-mode rules (which parameters act in which mode) are fallsweep.space.modes.  The
 public names are loaded lazily, so importing the observation module stays cheap."""

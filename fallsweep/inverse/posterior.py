@@ -481,7 +481,8 @@ def ranking_check(evidence) -> dict:
     11 survey cases with an ESS of 1.0-2.3); a resample without them can turn the ranking,
     and the answer must say so rather than report its point estimate alone.  Returns
     {"top", "probability", "band" (5 %, 95 %), "rival", "rival_q95", "settled", "message"};
-    {} without at least two modes."""
+    {} without at least two modes.  The search's own verdict adds the replicate searches to
+    this rule (fallsweep.inverse.replicates.convergence_check, decision P9)."""
     ev = pd.DataFrame(evidence)
     if len(ev) < 2:
         return {}

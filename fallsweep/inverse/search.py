@@ -587,7 +587,11 @@ class SearchLoop:
         cand, t_ask, t_sim = self._asked
         t1 = time.perf_counter()
         r = len(self.tables)
-        scored = self.score(results.reset_index(drop=True))
+        results = results.reset_index(drop=True)
+        if not np.array_equal(results["sample_id"].to_numpy(), cand["sample_id"].to_numpy()):
+            raise ValueError("tell: the results are not the asked candidates in their order "
+                             f"({len(results)} rows for {len(cand)} asked)")
+        scored = self.score(results)
         scored.insert(1, "search.round", r)
         scored.insert(2, "search.replicate", cand["search.replicate"].to_numpy())
         rep = scored["search.replicate"].to_numpy()
@@ -606,9 +610,10 @@ class SearchLoop:
             top = summ["top"]
             spread = ""
             if top is not None:
-                ps = [p.get(top, math.nan) for p in summ["replicates"]]
-                spread = (f", P({top}) {summ['pooled'][top]:.2f} (replicates "
-                          f"{min(ps):.2f}-{max(ps):.2f})")
+                ps = np.asarray([p.get(top, math.nan) for p in summ["replicates"]], float)
+                ps = ps[np.isfinite(ps)]
+                spread = (f", P({top}) {summ['pooled'][top]:.2f}" + (
+                    f" (replicates {ps.min():.2f}-{ps.max():.2f})" if ps.size else ""))
             print(f"round {r + 1}: {self.simulated[-1]} falls in {t3 - t_ask:.1f} s, best D = "
                   f"{summ['top_best_disc']:.3g}{spread}", file=sys.stderr)
 
@@ -905,7 +910,10 @@ def summarize(loop: SearchLoop, obs, cfg: SweepConfig, o: Mapping, plan: Mapping
         "timing": {"wall_s": wall, "rounds_s": [t["round_s"] for t in timing],
                    "phases": timing, "simulate_s": sim_s,
                    "falls_per_s": float(sum(loop.simulated) / max(sim_s, 1e-9)),
+                   "search_falls_per_s": float(sum(loop.simulated) / max(wall, 1e-9)),
                    "note": "round 1 includes the compile unless the program was compiled "
-                           "or cached before; simulate_s: the engine's calls alone"},
+                           "or cached before; simulate_s and falls_per_s: the engine's calls "
+                           "alone; search_falls_per_s: over the whole wall time; phases: each "
+                           "round's ask, simulate, score and tell"},
     })
     return InverseResult(ranked, post, intervals, mode_probs, record, table, cat_probs)
