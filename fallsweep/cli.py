@@ -113,7 +113,8 @@ def _cmd_inverse(args) -> int:
         except ConfigError as exc:
             raise ConfigError(f"--set {exc}") from None
         case = type(case)(case.name, cfg, case.observation, case.options)
-    given = {k: getattr(args, k) for k in ("budget", "method", "seed", "replicates")
+    given = {k: getattr(args, k) for k in ("budget", "method", "seed", "replicates",
+                                           "max_falls", "max_wall_s")
              if getattr(args, k) is not None}
     opts = {**case.options, **check_options(given, "--")}
     out = Path(args.output_dir or case.config.output_dir) / case.name
@@ -320,6 +321,12 @@ def main(argv=None) -> int:
     inv.add_argument("--replicates", type=int, default=None,
                      help="independent searches pooled into the answer, their spread reported "
                           "(default: the case's, else 2 on a CPU, 4 on a GPU)")
+    inv.add_argument("--max-falls", type=int, default=None,
+                     help="--budget auto: the cap in falls (default 2048 on a CPU, 65536 on a "
+                          "GPU)")
+    inv.add_argument("--max-wall-s", type=float, default=None,
+                     help="--budget auto: the cap in wall time, s (default 1800 on a CPU, 600 "
+                          "on a GPU)")
     inv.add_argument("--method", default=None, choices=("cem", "sobol", "random", "grid"),
                      help="search method (default: the case's, else cem)")
     inv.add_argument("--seed", type=int, default=None, help="seed of the search")

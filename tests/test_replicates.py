@@ -8,6 +8,7 @@ Everything but the last test runs on synthetic tables or a synthetic forward mod
 program (0.3 s falls, batches of 4: about 65 s on the 2-core VM when no other test compiled it
 before; 12 s from the persistent cache), the price of any MJX engine test."""
 
+import json
 import math
 from dataclasses import replace
 
@@ -235,6 +236,7 @@ def syn_results(params: pd.DataFrame, noise=None) -> pd.DataFrame:
             df[f"param.{k}"] = p[k].to_numpy()
     df["status"] = "ok"
     df["final.head.x_m"], df["final.head.y_m"], df["final.head.z_m"] = x, 0.0, 0.1
+    df["final.label"] = "prone"
     return df
 
 
@@ -386,3 +388,36 @@ def test_mjx_and_native_replicates_of_a_tiny_case_agree_within_their_spread():
     assert inv["replicate_backends"] == ["mjx", "native"] and inv["n_replicates"] == 2
     assert [r["backend"] for r in inv["replicates"]] == ["mjx", "native"]
     assert len(res.replicates) == 2 and res.record["platform"] == "cpu"
+
+
+def test_cli_prints_the_replicates_the_bands_and_why_the_auto_budget_stopped(syn_engine,
+                                                                            tmp_path, capsys):
+    from fallsweep.cli import main
+    case = tmp_path / "syn.toml"
+    case.write_text('name = "syn"\n[inverse]\nbudget = 64\n'
+                    '[sweep]\nbackend = "native"\nchunk_size = 16\n'
+                    '[sweep.simulation]\nduration_s = 0.5\n'
+                    '[sweep.space]\nmode = { values = ["walk_off", "push"] }\n'
+                    'pitch_deg = { range = [0.0, 10.0] }\npush_force_N = { range = [50.0, 300.0] }\n'
+                    '[observation.positions]\nhead = { x_m = 0.3, sd_m = 0.05 }\n')
+    out = tmp_path / "out"
+    assert main(["inverse", str(case), "--budget", "auto", "--max-falls", "1024", "--replicates",
+                 "3", "--output-dir", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    saved = json.loads((out / "syn" / "inverse.json").read_text())
+    inv = saved["record"]["inverse"]
+    assert inv["n_replicates"] == 3 and inv["stopping"]["rule"] == "auto"
+    assert inv["stopping"]["max_falls"] == 1024
+    assert "mode probabilities (3 replicates pooled): " in printed
+    lo, hi = inv["mode_spread"]["walk_off"]
+    assert f"replicates {lo:.2f}-{hi:.2f}" in printed
+    assert printed.count("seed ") >= 3 and "replicates (independent searches" in printed
+    assert f"budget auto: {inv['stopping']['falls']} falls in {inv['stopping']['rounds']} " \
+           f"rounds; stopped: {inv['stopping']['reason']}" in printed
+    verdict = inv["ranking"]
+    assert (("modes: " if verdict["settled"] else "WARNING: ") + verdict["message"]) in printed
+    assert "band_lo" in printed and "band_hi" in printed           # the intervals' band
+    # a fixed budget with the auto rule's cap is one line
+    assert main(["inverse", str(case), "--max-falls", "100", "--output-dir", str(out),
+                 "--quiet"]) == 2
+    assert "max_falls: applies to budget = \"auto\" only" in capsys.readouterr().err
