@@ -233,7 +233,8 @@ def check_options(opts: Mapping, prefix: str = "") -> dict:
         out["elite_fraction"] = ef = check_fraction(prefix + "elite_fraction",
                                                     out["elite_fraction"], closed_top=False)
         b = out.get("budget")
-        if b is not None and out.get("method", "cem") in ("cem", None) and ef * b <= 1:
+        if (isinstance(b, (int, np.integer)) and out.get("method", "cem") in ("cem", None)
+                and ef * b <= 1):
             fail(f"{prefix}elite_fraction", f"{ef:g} keeps fewer than two of the {b} falls of "
                  f"{prefix}budget (ceil({ef:g} x {b}) = {math.ceil(ef * b)}), and the CEM "
                  f"refits its proposal from them; allowed: above 1/budget = {1 / b:.3g}")
