@@ -30,15 +30,17 @@ from pathlib import Path
 
 import numpy as np
 
-from fallsweep.config import SweepConfig, load_config
-from fallsweep.errors import InputError, fail
+from fallsweep.config import CASE_DIR, SCHEMA, SweepConfig, load_config
+from fallsweep.errors import InputError, fail, file_text
 from fallsweep.inverse.observation import Observation, load_document
 from fallsweep.inverse.observation import _k as _key_text, _show
-from fallsweep.space.modes import check_mode_labels  # noqa: F401  (re-exported)
+from fallsweep.space.modes import check_mode_labels, inactive_in
+from fallsweep.space.scene import check_datum
+from fallsweep.space.specs import spec_kind
 
 __all__ = ["Case", "load_case", "check_options", "CASE_KEYS", "CASE_OPTIONS", "METHODS",
-           "MAX_BUDGET", "MAX_BATCH",
-           "check_int", "check_fraction", "check_mode_labels", "resolve_config",
+           "MAX_BUDGET", "MAX_BATCH", "BACKENDS",
+           "check_int", "check_fraction", "check_mode_labels", "check_search", "resolve_config",
            "resolve_observation"]
 
 #: search methods (fallsweep.inverse.proposal describes them)
@@ -49,7 +51,10 @@ CASE_KEYS = ("name", "sweep", "observation", "inverse")
 CASE_OPTIONS = {"budget": 256, "method": "cem", "seed": 0, "top_k": 10, "unknown_facing": False,
                 "batch_size": None, "rounds": None, "elite_fraction": 0.2,
                 "accept_fraction": 0.2, "accept_threshold": None, "posterior": "likelihood",
-                "ess_target": 10.0, "nuisance": True}
+                "ess_target": 10.0, "nuisance": True, "replicates": None,
+                "replicate_backends": None, "max_falls": None, "max_wall_s": None}
+#: the engines a replicate may run on (``replicate_backends``; fallsweep.config's backends)
+BACKENDS = ("mjx", "native")
 #: the posterior rules (fallsweep.inverse.posterior)
 POSTERIORS = ("likelihood", "abc")
 #: most falls one search may simulate (the sweep config's limit on n_samples)
@@ -75,15 +80,31 @@ class Case:
     options: dict
 
 
+def _shipped_case(path):
+    """``path``, or the shipped case file of that name (CASE_DIR/NAME.toml) where ``path`` is a
+    bare name and no such file exists (an installed fallsweep has no configs/ beside it)."""
+    try:
+        if isinstance(path, str) and re.fullmatch(_NAME_RE, path) and not Path(path).exists():
+            shipped = CASE_DIR / f"{path}.toml"
+            if shipped.is_file():
+                return shipped
+    except OSError:             # a name too long for the file system: load_case says so
+        pass
+    return path
+
+
 def load_case(path) -> Case:
     """Read a case TOML file: ``name`` (default: the file stem), ``[sweep]`` (a sweep config:
     subject, environment, simulation, space = the prior), ``[observation]`` and optional
-    ``[inverse]`` (CASE_OPTIONS).  InputError with one line naming the key on bad input."""
+    ``[inverse]`` (CASE_OPTIONS).  InputError with one line naming the key on bad input.
+    ``path`` may also name a case shipped with the package (fallsweep.config.CASE_DIR, e.g.
+    ``"platform_3m"``) where no such file exists."""
+    path = _shipped_case(path)
     try:
         p = Path(path)
         data = p.read_bytes()
     except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        raise InputError(f"{file_text(path)}: cannot read ({exc.strerror or exc})") from None
     except (TypeError, ValueError) as exc:       # not a path, a NUL byte in it
         raise InputError(f"{_short(path)}: cannot read ({exc})") from None
     raw = load_document(p, data, kind="TOML")
@@ -110,6 +131,7 @@ def load_case(path) -> Case:
         raise InputError(f"sweep.{exc}") from None
     check_mode_labels(cfg.space, "sweep.space.mode")
     obs = Observation.from_dict(raw["observation"], prefix="observation.")
+    check_search(cfg, obs, "sweep.", "observation.")
     opts = dict(CASE_OPTIONS)
     given = raw.get("inverse", {})
     if not isinstance(given, Mapping):
@@ -120,6 +142,30 @@ def load_case(path) -> Case:
                  f"unknown option; allowed: {', '.join(CASE_OPTIONS)}")
         opts[k] = v
     return Case(name, cfg, obs, check_options(opts, "inverse."))
+
+
+def check_search(cfg: SweepConfig, obs: Observation, sweep: str = "",
+                 observation: str = "") -> None:
+    """What an inverse search is asked must have an answer (issue 37), checked on the user's
+    prior before the search adds its nuisance parameters (they are the search's own, so they
+    never make a prior that sweeps nothing searchable): the prior varies something besides
+    the ``mode`` label, or its modes switch off parameters it gives (then the modes' falls
+    differ); the observation's datum is in the scene (fallsweep.space.scene.check_datum).
+    ``sweep`` / ``observation``: the key prefixes (``sweep.`` and ``observation.`` in a case
+    file)."""
+    swept = [k for k, v in cfg.space.items() if spec_kind(v) != "fixed" and k != "mode"]
+    modes = cfg.space.get("mode", {}).get("values") or ()
+    differ = len({tuple(sorted(set(inactive_in(m)) & set(cfg.space))) for m in modes}) > 1
+    if not swept and not differ:
+        what = ("names no parameter" if not cfg.space else
+                "varies only the mode label, which changes no fall here" if modes else
+                "gives fixed values only")
+        fail(f"{sweep}space", f"nothing is swept: the prior {what}; an inverse search needs at "
+                              f"least one parameter with a range, distribution, values or grid "
+                              f"(the nuisance parameters it adds do not count)")
+    d = cfg.to_dict()
+    check_datum(obs.datum, d["environment"], d["space"], f"{observation}datum",
+                f"{sweep}environment")
 
 
 def check_int(key, v, lo=1, hi=None) -> int:
@@ -143,12 +189,40 @@ def check_fraction(key, v, closed_top=True) -> float:
 def check_options(opts: Mapping, prefix: str = "") -> dict:
     """Validated search options (keys of CASE_OPTIONS); InputError naming ``prefix + key``."""
     out = dict(opts)
-    for k in ("budget", "top_k", "batch_size", "rounds"):
+    bud = out.get("budget")
+    if bud is not None and bud != "auto":   # "auto": until the answer stops moving (replicates)
+        if isinstance(bud, bool) or not isinstance(bud, (int, np.integer)) or bud < 1:
+            fail(prefix + "budget", f"expected an integer >= 1 or \"auto\", got {_short(bud)}")
+        out["budget"] = check_int(prefix + "budget", bud, 1, MAX_BUDGET)
+    for k in ("top_k", "batch_size", "rounds", "replicates", "max_falls"):
         if out.get(k) is not None:
             out[k] = check_int(prefix + k, out[k], 1,
-                               {"budget": MAX_BUDGET, "batch_size": MAX_BATCH}.get(k))
-    if out.get("seed") is not None:
-        out["seed"] = check_int(prefix + "seed", out["seed"], lo=0)
+                               {"batch_size": MAX_BATCH, "max_falls": MAX_BUDGET}.get(k))
+    w = out.get("max_wall_s")
+    if w is not None:
+        ok = isinstance(w, (int, float, np.floating)) and not isinstance(w, bool) \
+            and math.isfinite(w) and w > 0
+        if not ok:
+            fail(f"{prefix}max_wall_s", f"expected a number of seconds > 0, got {_short(w)}")
+        out["max_wall_s"] = float(w)
+    if "budget" in out:                    # options that apply to one kind of budget only
+        auto = out["budget"] == "auto"
+        for k in ("max_falls", "max_wall_s"):
+            if out.get(k) is not None and not auto:
+                fail(prefix + k, f"applies to budget = \"auto\" only (the budget is "
+                                 f"{out['budget']} falls)")
+        if auto and out.get("rounds") is not None:
+            fail(prefix + "rounds", "a fixed number of rounds and budget = \"auto\" exclude "
+                                    "each other")
+    b = out.get("replicate_backends")
+    if b is not None:
+        if isinstance(b, str) or not isinstance(b, (list, tuple)) or not b \
+                or not all(isinstance(x, str) and x in BACKENDS for x in b):
+            fail(f"{prefix}replicate_backends", f"expected a list of backends "
+                                                f"({', '.join(BACKENDS)}), got {_short(b)}")
+        out["replicate_backends"] = [str(x) for x in b]
+    if out.get("seed") is not None:      # the sweep config's seed bounds (a 64-bit seed)
+        out["seed"] = check_int(prefix + "seed", out["seed"], *SCHEMA["seed"].bounds)
     m = out.get("method")
     if m is not None and (not isinstance(m, str) or m not in METHODS):
         fail(f"{prefix}method", f"{_short(m)} is not allowed; allowed: {', '.join(METHODS)}")
@@ -156,8 +230,14 @@ def check_options(opts: Mapping, prefix: str = "") -> dict:
         fail(f"{prefix}unknown_facing",
              f"expected true or false, got {_short(out['unknown_facing'])}")
     if out.get("elite_fraction") is not None:
-        out["elite_fraction"] = check_fraction(prefix + "elite_fraction", out["elite_fraction"],
-                                               closed_top=False)
+        out["elite_fraction"] = ef = check_fraction(prefix + "elite_fraction",
+                                                    out["elite_fraction"], closed_top=False)
+        b = out.get("budget")
+        if (isinstance(b, (int, np.integer)) and out.get("method", "cem") in ("cem", None)
+                and ef * b <= 1):
+            fail(f"{prefix}elite_fraction", f"{ef:g} keeps fewer than two of the {b} falls of "
+                 f"{prefix}budget (ceil({ef:g} x {b}) = {math.ceil(ef * b)}), and the CEM "
+                 f"refits its proposal from them; allowed: above 1/budget = {1 / b:.3g}")
     if out.get("accept_fraction") is not None:
         out["accept_fraction"] = check_fraction(prefix + "accept_fraction",
                                                 out["accept_fraction"])

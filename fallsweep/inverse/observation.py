@@ -65,7 +65,13 @@ measure (the limits are module constants):
 * joint angles within the DoF's range of motion (the seed set, fallsweep.body.joints) widened
   by JOINT_ROM_MARGIN_DEG (30 deg) on each side (the hard stops are compliant, a final angle
   can pass them a little; 4000 deg is a typo);
-* ``head_impact.threshold_N`` up to THRESHOLD_MAX_N (1 MN).
+* ``head_impact.threshold_N`` from THRESHOLD_MIN_N (10 N) to THRESHOLD_MAX_N (1 MN): a head
+  lying on the floor presses on it with its weight, 11 N for the lightest body the registry
+  allows (20 kg) and about 43 N at 75 kg, so a lower threshold is met by a head at rest and
+  tells no impact from none.
+
+A table key given as None (``{"head_impact": None}`` through the Python API) is refused: it
+would silently observe nothing; leave the key out instead.
 
 A JSON file that repeats a key in one object is refused, naming the key (TOML refuses it
 itself); files are read as UTF-8 (a byte-order mark is allowed).
@@ -87,13 +93,14 @@ from typing import Any
 
 from fallsweep.body.joints import DOF_NAMES, DOFS
 from fallsweep.body.segments import SEGMENTS
-from fallsweep.errors import InputError, fail, num, suggest
+from fallsweep.errors import InputError, fail, file_text, given_twice, num, suggest
 from fallsweep.space.registry import PARAMETERS
 
 __all__ = ["Observation", "Landmark", "Measure", "Label", "HeadImpact", "FirstImpact",
            "LANDMARK_ALIASES", "OBSERVABLE_LABELS", "FLOOR_TOLERANCE_M", "DEFAULT_CONFIDENCE",
            "POSITION_LIMIT_M", "MAX_HEIGHT_M", "SD_MIN_M", "SD_MAX_M", "SD_MIN_DEG", "SD_MAX_DEG",
-           "JOINT_ROM_MARGIN_DEG", "THRESHOLD_MAX_N", "joint_angle_bounds", "load_document",
+           "JOINT_ROM_MARGIN_DEG", "THRESHOLD_MAX_N", "THRESHOLD_MIN_N", "joint_angle_bounds",
+           "load_document",
            "mirror_segment",
            "mirror_dof"]
 
@@ -118,6 +125,9 @@ SD_MIN_DEG, SD_MAX_DEG = 0.1, 180.0
 JOINT_ROM_MARGIN_DEG = 30.0
 #: largest head-impact threshold (N); the model's hardest head impacts are near 1e5 N
 THRESHOLD_MAX_N = 1e6
+#: smallest head-impact threshold (N): below the weight of the lightest head the registry
+#: allows (a 20 kg body's 1.1 kg head, 11 N), a head lying still exceeds it
+THRESHOLD_MIN_N = 10.0
 #: confidence of a label given as a bare string
 DEFAULT_CONFIDENCE = 0.9
 DATUMS = ("world", "platform_edge")
@@ -389,8 +399,12 @@ def _parse_head_impact(key: str, raw) -> HeadImpact:
     if "threshold_N" not in raw:
         fail(f"{key}.threshold_N", "missing: the peak head force that counts as an impact")
     conf = _confidence(f"{key}.confidence", raw.get("confidence", DEFAULT_CONFIDENCE), 2)
-    return HeadImpact(p, _positive(f"{key}.threshold_N", raw["threshold_N"], None,
-                                   THRESHOLD_MAX_N, "N"), conf)
+    t = _positive(f"{key}.threshold_N", raw["threshold_N"], None, THRESHOLD_MAX_N, "N")
+    if t < THRESHOLD_MIN_N:
+        fail(f"{key}.threshold_N", f"{num(t)} N is below the allowed {num(THRESHOLD_MIN_N)} to "
+                                   f"{num(THRESHOLD_MAX_N)} N: a head lying still on the floor "
+                                   f"presses harder than that, so it tells no impact")
+    return HeadImpact(p, t, conf)
 
 
 def _parse_first_impact(key: str, raw) -> FirstImpact:
@@ -435,32 +449,35 @@ def load_document(path, data: bytes | None = None, kind: str | None = None) -> A
     parser's position), a JSON object that repeats a key (naming it; TOML refuses repeated
     keys itself), numbers beyond the parser's limits, nesting too deep."""
     p = Path(path)
+    where = file_text(p)
     if data is None:
         try:
             data = p.read_bytes()
         except OSError as exc:
-            raise InputError(f"{p}: cannot read ({exc.strerror or exc})") from None
+            raise InputError(f"{where}: cannot read ({exc.strerror or exc})") from None
+        except ValueError as exc:               # e.g. a NUL byte in the path
+            raise InputError(f"{where}: cannot read ({exc})") from None
     kind = kind or ("JSON" if p.suffix.lower() == ".json" else "TOML")
     is_json = kind == "JSON"
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise InputError(f"{p}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as "
+        raise InputError(f"{where}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as "
                          f"UTF-8") from None
     try:
         if is_json:
             return json.loads(text, object_pairs_hook=_no_duplicates)
         return tomllib.loads(text)
     except _DuplicateKey as exc:
-        raise InputError(f"{p}: not valid JSON (key {_show(exc.args[0], 40)} is given twice "
+        raise InputError(f"{where}: not valid JSON (key {_show(exc.args[0], 40)} is given twice "
                          f"in one object)") from None
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise InputError(f"{p}: not valid {kind} ({_clip(exc)})") from None
+        raise InputError(f"{where}: not valid {kind} ({_clip(exc)})") from None
     except RecursionError:
-        raise InputError(f"{p}: not valid {kind} (nested too deeply)") from None
+        raise InputError(f"{where}: not valid {kind} (nested too deeply)") from None
     except ValueError as exc:                   # e.g. Python's limit on integer digits
         why = "a number has more digits than allowed" if "digits" in str(exc) else _clip(exc)
-        raise InputError(f"{p}: not valid {kind} ({why})") from None
+        raise InputError(f"{where}: not valid {kind} ({why})") from None
 
 
 @dataclass(frozen=True)
@@ -492,19 +509,20 @@ class Observation:
                                 f"{', '.join(DATUMS)}")
         if not isinstance(self.note, str):
             fail(f"{pre}note", f"expected a string, got {_show(self.note)}")
-        pos = {}
+        pos, named = {}, {}
         for name, raw in _table(f"{pre}positions", self.positions).items():
             lm = _parse_landmark(f"{pre}positions.{_k(name)}", name, raw)
             if lm.segment in pos:
-                fail(f"{pre}positions.{_k(name)}", f"{lm.segment} is given twice (once by "
-                                                   f"its alias)")
-            pos[lm.segment] = lm
+                given_twice(f"{pre}positions.{_k(name)}", named[lm.segment],
+                            f"{lm.segment} by its name and its alias")
+            pos[lm.segment], named[lm.segment] = lm, f"{pre}positions.{_k(name)}"
         set_("positions", pos)
-        joints = {}
+        joints, named = {}, {}
         for name, raw in _table(f"{pre}joints", self.joints).items():
             dof = _dof(f"{pre}joints.{_k(name)}", name)
             if dof in joints:
-                fail(f"{pre}joints.{_k(name)}", f"{dof} is given twice (with and without _deg)")
+                given_twice(f"{pre}joints.{_k(name)}", named[dof], f"{dof} with and without _deg")
+            named[dof] = f"{pre}joints.{_k(name)}"
             joints[dof] = _parse_measure(f"{pre}joints.{_k(name)}", raw, "angle_deg", "sd_deg",
                                          joint_angle_bounds(dof), (SD_MIN_DEG, SD_MAX_DEG),
                                          "deg")
@@ -535,6 +553,10 @@ class Observation:
         raw = _table(prefix.rstrip(".") or "observation", raw)
         _keys(prefix.rstrip("."), raw, ("positions", "label", "joints", "landing", "head_impact",
                                         "first_impact", "datum", "note"))
+        for k, v in raw.items():
+            if v is None:                        # the Python API: None would drop the item
+                fail(f"{prefix}{k}", f"is None (null): not an observation; leave {k} out when "
+                                     f"it was not observed")
         return cls(**{k: raw[k] for k in raw}, _prefix=prefix)
 
     @classmethod
@@ -545,7 +567,7 @@ class Observation:
         try:
             text = p.read_bytes()
         except OSError as exc:
-            raise InputError(f"{p}: cannot read ({exc.strerror or exc})") from None
+            raise InputError(f"{file_text(p)}: cannot read ({exc.strerror or exc})") from None
         except ValueError as exc:               # e.g. a NUL byte in the path
             raise InputError(f"{_show(str(path))}: cannot read ({exc})") from None
         raw = load_document(p, text)
