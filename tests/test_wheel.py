@@ -47,12 +47,14 @@ def _clean_env(**extra) -> dict:
 
 def _dependency_dirs() -> list[str]:
     """The folders this interpreter finds its installed packages in (its site-packages and
-    those a ``.pth`` file of theirs adds), never the checkout."""
+    those a ``.pth`` file of theirs adds), never the checkout itself.  A virtual environment
+    inside the checkout (``make``'s ``.venv``, as on CI) counts: its site-packages holds no
+    fallsweep source, and its editable-install ``.pth`` is not run through a ``.pth`` line."""
     out = []
     for entry in sys.path:
         p = Path(entry or ".").resolve()
         if ((p.name in ("site-packages", "dist-packages")) and p.is_dir() and p != ROOT
-                and ROOT not in p.parents and str(p) not in out):
+                and p != PACKAGE and str(p) not in out):
             out.append(str(p))
     return out
 
