@@ -253,6 +253,7 @@ typedef struct {
   double force[G][3], torque[G][3];
   double env_force[G], env_normal[G], env_depth[G], self_force[G], floor_depth[G];
   int impact;   /* contact.ContactOutput.impact */
+  double approach_dt;   /* contact.ContactOutput.approach_dt (decision T12) */
   double xi[G][NENV][3], vt[G][NENV][3];   /* friction anchors after the slip, tangential velocities */
   /* the contact points and normals of the touching environment contacts (touch 1), for the
    * anchors' mean velocity over the step (contact.advance_anchor, decision T11) */
@@ -284,6 +285,7 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
                            + R[g][3 * i + 2] * a2[2] * R[g][3 * k + 2];
   }
   memset(o, 0, sizeof(*o));
+  o->approach_dt = INFINITY;
   L->nlin = 0;
 
   /* environment contact kinds: 0 floor, 1 wall, 2 platform, 3 railing (the order of `lin`) */
@@ -336,10 +338,14 @@ static void contact_evaluate(const fs_static* S, const fs_lane* P, const mjModel
       cross3(v, w, r);
       for (int k = 0; k < 3; k++) v[k] = cvel[g][3 + k] + v[k];
       double vn = dot3(v, n);
-      if (mask > 0.0 && fabs(vn) > S->impact_speed
-          && depth - env.t_tissue > -S->impact_horizon * dmax(-vn, 0.0)   /* T9 */
-          && depth > -0.5)
-        o->impact = 1;
+      {
+        /* T3, T9, T12: an impact on the rigid law, or the step before it is reached */
+        double gap = env.t_tissue - depth, v_in = dmax(-vn, 0.0);
+        int fast = fabs(vn) > S->impact_speed, there = depth > -0.5 && mask > 0.0;
+        if (fast && gap < 0.0 && there) o->impact = 1;
+        if (fast && gap >= 0.0 && there && v_in > 0.0)
+          o->approach_dt = dmin(o->approach_dt, gap / (S->impact_horizon * v_in));
+      }
       double fn = normal_force(depth, -vn, &env);
       double ft[3] = {0, 0, 0};
       double f_ct = 0.0, f_cr = 0.0, f_kt = 0.0, f_vt[3] = {0.0, 0.0, 0.0};
@@ -613,6 +619,15 @@ static void applied_forces(const fs_static* S, const fs_lane* P, const mjModel* 
 /* one accepted step of dynamics.step_data + stepping (the adaptive clock); writes the record of
  * the pre-step state when rec != NULL.  cs: the lane's clock (native.CLOCK_FIELDS).  Returns 0
  * when the lane is already at end_ticks (nothing done, the record's ticks set to -1). */
+/* stepping.contact_level */
+static int contact_level(const fs_static* S, int impact, double approach_dt) {
+  if (impact) return S->impact_level;
+  double need = ceil(log2(S->dt / approach_dt));
+  if (!isfinite(need) || need < 0.0) need = 0.0;
+  if (need > S->impact_level) need = S->impact_level;
+  return (int)need;
+}
+
 /* reductions.update's rest anchors (decision S5) and the rest end's (T10), in float64: every
  * segment CoM (d->xipos, the pre-step state at time t) within rest_disp of the first anchor,
  * within rest_end_disp of the second; where not, the anchor moves there and its time is t. */
@@ -657,8 +672,12 @@ static int lane_step(const fs_static* S, const fs_lane* P, const mjModel* m, mjD
   double vt[G * NENV * 3];
   cout_t o;
   applied_forces(S, P, m, d, rec, Km, Cm, ticks, &impact, cs + CS_XI, vt, &o);
-  /* dynamics.mjx_step: environment impacts at stepping.IMPACT_DT_S or finer */
-  if (S->adaptive && impact && cs[CS_LEVEL] < S->impact_level) cs[CS_LEVEL] = S->impact_level;
+  /* dynamics.mjx_step: environment impacts at stepping.IMPACT_DT_S or finer, an approach at
+   * the step that does not reach the surface (stepping.contact_level) */
+  if (S->adaptive) {
+    int need = contact_level(S, impact, o.approach_dt);
+    if (cs[CS_LEVEL] < need) cs[CS_LEVEL] = need;
+  }
   mj_fwdActuation(m, d);
   mj_fwdAcceleration(m, d);
   mj_fullM(m, d, M0);

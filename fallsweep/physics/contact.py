@@ -76,10 +76,15 @@ class ContactOutput(NamedTuple):
     lin_normal: jax.Array     #: (C, 3)
     lin_k: jax.Array          #: (C,) N/m
     lin_c: jax.Array          #: (C,) N s/m
-    #: an environment impact now or within the next largest step (stepping.IMPACT_DT_S):
-    #: a segment moving faster than IMPACT_SPEED_MPS along the normal while in contact, or
-    #: approaching a surface it would reach within 1.5 largest steps (``impact_horizon_s``)
+    #: an environment impact now (the step refines to stepping.IMPACT_DT_S): a segment moving
+    #: faster than IMPACT_SPEED_MPS along the normal while in contact (for a soft-tissue
+    #: segment, with its rigid law under the layer; decisions T3, T9)
     impact: jax.Array = None  #: () bool
+    #: the largest step before a segment approaching a surface faster than IMPACT_SPEED_MPS
+    #: reaches it (its rigid law): gap / (``impact_horizon`` x approach speed), inf where none
+    #: approaches (decision T12: the step shrinks with the gap, so the impact starts at the
+    #: impact step)
+    approach_dt: jax.Array = None  #: () s
     #: friction anchors (decision C9), (G, N_ENV_KINDS: floor, wall, platform, railing, 3):
     #: the anchor displacement after this state's slip (tangent, at most STICK_XI_M), and
     #: the contact point's tangential velocity; 0 where a kind is not in contact.  The engine
@@ -98,9 +103,10 @@ class ContactOutput(NamedTuple):
     lin_vt: jax.Array = None
     #: (G, N_ENV_KINDS) 1 where the contact point is in contact (its anchor moves with it)
     stick_on: jax.Array = None
-    #: (G * N_ENV_KINDS, nv, 3) the tangential Jacobians of the environment contact points,
-    #: kind-major as ``lin_*`` (set by dynamics.applied_forces; advance_anchor's mean velocity)
-    slip_jac: jax.Array = None
+    #: (G, nv, 6) the segments' spatial velocity Jacobians and (3,) the root subtree's CoM
+    #: they refer to (set by dynamics.applied_forces; advance_anchor's mean velocity)
+    seg_jac: jax.Array = None
+    root: jax.Array = None
 
 
 def adams_step(x, x0, h0, x1, h1):
@@ -187,10 +193,13 @@ def advance_anchor(out: "ContactOutput", h, qacc=None, theta: float = 0.5):
     step's mean acceleration ``qacc`` (decision T11: the anchor spring is integrated as the
     step integrates positions); ``qacc`` None: h v_t."""
     slip = out.slip_v
-    if qacc is not None and out.slip_jac is not None:
+    if qacc is not None and out.seg_jac is not None:
         G, E = out.anchor.shape[:2]
-        dv = jnp.einsum("cvk,v->ck", out.slip_jac, qacc.astype(out.slip_jac.dtype))
-        dv = dv.reshape(E, G, 3).transpose(1, 0, 2)
+        acc = jnp.einsum("gvi,v->gi", out.seg_jac, qacc.astype(out.seg_jac.dtype))   # (G, 6)
+        p = out.lin_point[:E * G].reshape(E, G, 3).transpose(1, 0, 2)                 # (G, E, 3)
+        n = out.lin_normal[:E * G].reshape(E, G, 3).transpose(1, 0, 2)
+        dv = acc[:, None, 3:] + jnp.cross(acc[:, None, :3], p - out.root)
+        dv = dv - jnp.sum(dv * n, -1, keepdims=True) * n
         slip = slip + (theta * h) * dv * out.stick_on[..., None]
     return out.anchor + h * slip
 
@@ -286,7 +295,7 @@ def point_velocity(cvel, subtree_com_root, points):
 
 def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_com_root,
              scene: SceneParams, env_law: ContactLaw, self_law: ContactLaw, pairs, dt,
-             pair_offset_m=0.0, env_mask=1.0, impact_horizon_s=0.0, anchor=None):
+             pair_offset_m=0.0, env_mask=1.0, impact_horizon=1.5, anchor=None):
     """All contact forces for one state.
 
     Shapes: geom_* (G, ...) one ellipsoid per segment; xipos, cvel (G, ...) of each geom's body;
@@ -307,16 +316,22 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
     if anchor is None:
         anchor = jnp.zeros((G, N_ENV_KINDS, 3), jnp.result_type(geom_xpos))
     anchors, slips, sticks = [], [], []
+    approach = []
 
     def env_contact(p, depth, n):
         kind = len(lin)
         v = point_velocity(cvel, subtree_com_root, p)
         vn = jnp.sum(v * n, -1)
         fast = jnp.abs(vn) > IMPACT_SPEED_MPS
-        # near the stiff law: the surface itself, or for a soft-tissue segment (decision C8)
-        # the rigid law under its layer; the tissue alone is left to the error control (T9)
-        near = depth - env_law.t_tissue > -impact_horizon_s * jnp.maximum(-vn, 0.0)
-        impacts.append(jnp.any(fast & near & emask & (depth > -0.5)))
+        # the stiff law: the surface itself, or for a soft-tissue segment (decision C8) the
+        # rigid law under its layer; the tissue alone is left to the error control (T9)
+        gap = env_law.t_tissue - depth
+        there = (depth > -0.5) & emask            # a surface of the scene (absent ones: -1)
+        impacts.append(jnp.any(fast & (gap < 0.0) & there))
+        v_in = jnp.maximum(-vn, 0.0)
+        coming = fast & (gap >= 0.0) & there & (v_in > 0.0)
+        approach.append(jnp.min(jnp.where(coming, gap / (impact_horizon * jnp.where(coming, v_in, 1.0)),
+                                          jnp.inf)))
         # the normal damping is integrated implicitly by the engine: no explicit cap needed
         fn = normal_force(depth, -vn, env_law, jnp.inf)
         vt = v - vn[:, None] * n
@@ -415,7 +430,7 @@ def evaluate(geom_xpos, geom_xmat, geom_size, geom_mass, xipos, cvel, subtree_co
         lin_normal=jnp.concatenate([e[1] for e in lin] + [n]),
         lin_k=jnp.concatenate([e[2] for e in lin] + [k_s * (fn > 0)]),
         lin_c=jnp.concatenate([e[3] for e in lin] + [c_s * (fn > 0)]),
-        impact=jnp.any(jnp.stack(impacts)),
+        impact=jnp.any(jnp.stack(impacts)), approach_dt=jnp.min(jnp.stack(approach)),
         anchor=jnp.stack(anchors, axis=1), slip_v=jnp.stack(slips, axis=1),
         lin_ct=jnp.concatenate([e[4] for e in lin] + [jnp.where(on_s, ct_s, 0.0)]),
         lin_cr=jnp.concatenate([e[5] for e in lin] + [jnp.where(on_s, cr_s, 0.0)]),

@@ -187,23 +187,73 @@ def static_of(model, tol: float = stepping.TOLERANCE_M, adaptive: bool = True,
                   float(theta), stepping.LEVELS)
 
 
-def _contact_jacobians(static: Static, cdof, c_root, point, normal, n_env_kinds: int):
-    """Jacobians of the linearised contacts of contact.evaluate (env contacts, n_env_kinds x G
-    rows, body vs the world, then the self-contact pairs, I vs J): (C, nv) along the normal and
-    (C, nv, 3) of the contact point's velocity on the tangent plane."""
+def _skew(r):
+    """(..., 3, 3) cross-product matrices: skew(r) @ w = r x w."""
+    z = jnp.zeros_like(r[..., 0])
+    return jnp.stack([jnp.stack([z, -r[..., 2], r[..., 1]], -1),
+                      jnp.stack([r[..., 2], z, -r[..., 0]], -1),
+                      jnp.stack([-r[..., 1], r[..., 0], z], -1)], -2)
+
+
+def point_maps(point, c_root):
+    """(..., 3, 6): a point's velocity from a body's spatial velocity [w; v] in MuJoCo's
+    com-based frame (``cvel``, ``cdof``): v_p = v + w x (p - c_root)."""
+    r = point - c_root
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=r.dtype), r.shape[:-1] + (3, 3))
+    return jnp.concatenate([-_skew(r), eye], axis=-1)
+
+
+def segment_jacobians(static: Static, cdof):
+    """(G, nv, 6): each segment's spatial velocity Jacobian, cdof on the DoFs of its chain."""
     mask = jnp.asarray(static.dof_mask, cdof.dtype)                    # (G, nv)
-    G = mask.shape[0]
+    return mask[:, :, None] * cdof[None]
+
+
+def contact_matrices(static: Static, out, cdof, c_root, n_env_kinds: int):
+    """The contacts' stiffness and damping matrices (nv, nv) for the implicit step, from the
+    linearisation of contact.evaluate (decisions C4, T11).  Per contact, on the contact point's
+    velocity: K_c = k n n^T + k_t P, C_c = c n n^T + c_t P - c_r v_t v_t^T (P = I - n n^T the
+    tangent plane; the friction terms where it is below its Coulomb limit).  Environment
+    contacts (n_env_kinds x G, kind-major) are summed per segment in its spatial coordinates,
+    M6 = sum_c T_c^T W_c T_c (T_c: ``point_maps``), and mapped once, J_g^T M6_g J_g with J_g
+    the segment's Jacobian; the self-contact pairs (I against J) as rows of the relative
+    point Jacobian.  Returns (K, C, the segments' Jacobians (G, nv, 6))."""
+    dtype = cdof.dtype
+    Jg = segment_jacobians(static, cdof)                               # (G, nv, 6)
+    G = Jg.shape[0]
+    n_env = n_env_kinds * G
+    n, vt = out.lin_normal, out.lin_vt
+    eye = jnp.eye(3, dtype=dtype)
+    nn = n[:, :, None] * n[:, None, :]
+    tang = eye - nn
+    T = point_maps(out.lin_point, c_root)                              # (C, 3, 6)
+    # environment: W (C_env, 2, 3, 3) for K and C, then per segment in 6D
+    WK = out.lin_k[:n_env, None, None] * nn[:n_env] + out.lin_kt[:n_env, None, None] * tang[:n_env]
+    WC = (out.lin_c[:n_env, None, None] * nn[:n_env] + out.lin_ct[:n_env, None, None] * tang[:n_env]
+          - out.lin_cr[:n_env, None, None] * (vt[:n_env, :, None] * vt[:n_env, None, :]))
+    W = jnp.stack([WK, WC], axis=1)
+    Te = T[:n_env]
+    M6 = jnp.einsum("cai,csab,cbj->csij", Te, W, Te)                   # (C_env, 2, 6, 6)
+    M6 = M6.reshape(n_env_kinds, G, 2, 6, 6).sum(0)                    # (G, 2, 6, 6)
+    X = jnp.einsum("gvi,gsij->gsvj", Jg, M6)                           # (G, 2, nv, 6)
+    KC = jnp.einsum("gsvj,gwj->svw", X, Jg)                            # (2, nv, nv)
+    # self-contact pairs: rows of the relative point Jacobian
     pairs = np.asarray(static.pairs, np.int32).reshape(-1, 2)
-    a_idx = np.concatenate([np.tile(np.arange(G), n_env_kinds), pairs[:, 0]])
-    b_idx = np.concatenate([np.full(G * n_env_kinds, -1), pairs[:, 1]])
-    r = point - c_root                                                  # (C, 3)
-    jp = cdof[None, :, 3:] + jnp.cross(cdof[None, :, :3], r[:, None, :])  # (C, nv, 3)
-    jn = jnp.einsum("cvk,ck->cv", jp, normal)
-    ma = mask[a_idx]
-    mb = jnp.where((b_idx >= 0)[:, None], mask[np.maximum(b_idx, 0)], 0.0)
-    rel = ma - mb
-    jt = (jp - jn[:, :, None] * normal[:, None, :]) * rel[:, :, None]
-    return jn * rel, jt
+    if len(pairs):
+        Jrel = Jg[pairs[:, 0]] - Jg[pairs[:, 1]]                       # (P, nv, 6)
+        jp = jnp.einsum("pvi,pai->pva", Jrel, T[n_env:])               # (P, nv, 3)
+        np_ = n[n_env:]
+        jn = jnp.einsum("pva,pa->pv", jp, np_)
+        jt = jp - jn[:, :, None] * np_[:, None, :]
+        jv = jnp.einsum("pva,pa->pv", jt, vt[n_env:])
+        lk, lc = out.lin_k[n_env:], out.lin_c[n_env:]
+        ct, cr = out.lin_ct[n_env:], out.lin_cr[n_env:]
+        rows = jnp.concatenate([jn, jt[:, :, 0], jt[:, :, 1], jt[:, :, 2], jv])    # (5P, nv)
+        wc = jnp.concatenate([lc, ct, ct, ct, -cr])
+        Kp = jn.T @ (lk[:, None] * jn)
+        Cp = rows.T @ (wc[:, None] * rows)
+        KC = KC + jnp.stack([Kp, Cp])
+    return KC[0], KC[1], Jg
 
 
 def event_ticks(static: Static, ctrl: Controls):
@@ -254,7 +304,7 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
         subtree_com[1], params.scene, params.env_law, params.self_law, jnp.asarray(static.pairs),
         stepping.FRICTION_DT_S,
         params.pair_offset_m, params.env_mask,
-        impact_horizon_s=stepping.IMPACT_HORIZON * static.dt, anchor=anchor)
+        impact_horizon=stepping.IMPACT_HORIZON, anchor=anchor)
     xfrc = jnp.zeros((static.nbody, 6), out.xfrc.dtype).at[b].set(out.xfrc)
 
     # push: force at a point of one segment during [t0, t0 + duration)
@@ -264,18 +314,11 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
     f = on * ctrl.push_force_N
     xfrc = xfrc.at[pb].add(jnp.concatenate([f, jnp.cross(point - xipos[pb], f)]))
     z6 = jnp.zeros(6, tau.dtype)
-    jn, jt = _contact_jacobians(static, jnp.asarray(cdof, tau.dtype),
-                                jnp.asarray(subtree_com[1], tau.dtype), out.lin_point,
-                                out.lin_normal, contact_mod.N_ENV_KINDS)
-    # friction below its Coulomb limit, linearised (decision T11): the anchor springs' stiffness
-    # and the viscous friction's tangent on the tangent plane, J_t^T diag(.) J_t, minus the
-    # rank-one correction along the slip where the coefficient is mu F_n / s
-    kt_ct = jnp.einsum("cvk,cs,cwk->svw", jt, jnp.stack([out.lin_kt, out.lin_ct], -1), jt)
-    jv = jnp.einsum("cvk,ck->cv", jt, out.lin_vt)
-    K = jnp.diag(jnp.concatenate([z6, k_imp])) + jn.T @ (out.lin_k[:, None] * jn) + kt_ct[0]
-    C = (jnp.diag(jnp.concatenate([z6, c_imp])) + jn.T @ (out.lin_c[:, None] * jn) + kt_ct[1]
-         - jv.T @ (out.lin_cr[:, None] * jv))
-    out = out._replace(slip_jac=jt[:contact_mod.N_ENV_KINDS * len(static.body_ids)])
+    Kc, Cc, Jg = contact_matrices(static, out, jnp.asarray(cdof, tau.dtype),
+                                  jnp.asarray(subtree_com[1], tau.dtype), contact_mod.N_ENV_KINDS)
+    K = jnp.diag(jnp.concatenate([z6, k_imp])) + Kc
+    C = jnp.diag(jnp.concatenate([z6, c_imp])) + Cc
+    out = out._replace(seg_jac=Jg, root=jnp.asarray(subtree_com[1], tau.dtype))
     return qfrc, xfrc, out, K, C
 
 
@@ -300,8 +343,8 @@ def mjx_step(static: Static, m: mjx.Model, d: mjx.Data, params: PhysicsParams, c
     d = mjx.fwd_acceleration(m, d)
     if static.adaptive:
         floor = stepping.impact_level(static.dt, static.n_levels)
-        clock = clock._replace(level=jnp.where(out.impact, jnp.maximum(clock.level, floor),
-                                               clock.level))
+        clock = clock._replace(level=jnp.maximum(clock.level, stepping.contact_level(
+            out.impact, out.approach_dt, static.dt, floor)))
     nt, at_event = stepping.step_ticks(clock, end_ticks, events, static.n_levels)
     h = nt.astype(d.qvel.dtype) * static.quantum
     th = static.theta

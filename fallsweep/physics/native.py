@@ -314,7 +314,7 @@ def make_static(static: Static, mj_model, head: int):
                 safety=stepping.SAFETY, coarsen=stepping.COARSEN,
                 friction_dt=stepping.FRICTION_DT_S,
                 impact_speed=contact_mod.IMPACT_SPEED_MPS,
-                impact_horizon=stepping.IMPACT_HORIZON * float(static.dt),
+                impact_horizon=stepping.IMPACT_HORIZON,
                 impact_level=stepping.impact_level(static.dt, static.n_levels),
                 levels=int(static.n_levels),
                 adaptive=int(bool(static.adaptive)),

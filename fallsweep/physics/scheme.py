@@ -41,7 +41,11 @@ FRICTION_DT_S = 5.0e-4
 #: impacts whatever the error estimate says; 2^-16 s keeps the head peak and HIC15 of the
 #: reference falls within 1 % of the extrapolated limit (bench/RESULTS.md)
 IMPACT_DT_S = 2.0 ** -16
-#: an approaching segment within IMPACT_HORIZON largest steps of a surface refines first
+#: a segment approaching a surface faster than 1 m/s takes steps of at most its gap / (1.5 x its
+#: approach speed) (decision T12): the gap shrinks by a third or more a step, so the step
+#: falls geometrically to IMPACT_DT_S as it arrives (a few steps, whatever the largest step)
+#: and the impact itself starts at the impact step; the earlier rule (IMPACT_DT_S within 1.5
+#: largest steps of the surface) took n x 1.5 dt_max / IMPACT_DT_S fine steps per approach
 IMPACT_HORIZON = 1.5
 
 

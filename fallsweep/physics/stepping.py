@@ -69,6 +69,15 @@ def start_clock(nv: int, levels: int, dtype=jnp.float32) -> Clock:
                  n_rejected=z(), n_floor=z(), err_max=jnp.zeros((), dtype))
 
 
+def contact_level(impact, approach_dt, dt_max: float, floor: int):
+    """The finest level the contacts ask for (decisions T3, T12): ``floor`` (IMPACT_DT_S) in an
+    impact, else the coarsest level whose step is at most ``approach_dt`` (0 where it is inf),
+    at most ``floor``.  C twin: ``contact_level`` in fallsweep_native.c."""
+    need = jnp.ceil(jnp.log2(dt_max / approach_dt))
+    need = jnp.clip(jnp.where(jnp.isfinite(need), need, 0.0), 0, floor).astype(jnp.int32)
+    return jnp.where(impact, jnp.int32(floor), need)
+
+
 def event_tick(t_event, q: float):
     """The first tick at or after ``t_event`` (1e-3 tick tolerance: an event on a tick is on it
     in float32 and float64 alike); int32, clipped to +-2^30."""
