@@ -120,8 +120,7 @@ def iter_local(engine: Engine, samples: pd.DataFrame, chunk: int, n_steps: int,
     new chunks; the chunks already on a device finish there and are dropped, and the close
     returns once they have (a process must not exit with device work running: XLA aborts)."""
     devs = resolve_devices(devices)
-    if engine.backend == "native":
-        devs = devs[:1]        # the native backend threads over all cores itself
+    devs = engine.impl.local_devices(devs)   # native: one, its threads take every core
     default = len(devs) == 1 and devs[0] == jax.devices()[0]
     work: queue.SimpleQueue = queue.SimpleQueue()
     for i in todo:
@@ -129,7 +128,7 @@ def iter_local(engine: Engine, samples: pd.DataFrame, chunk: int, n_steps: int,
     out: queue.Queue = queue.Queue()
     stop = threading.Event()
 
-    refill = engine.backend == "mjx" and len(todo) > len(devs)
+    refill = engine.impl.keeps_lanes_busy and len(todo) > len(devs)
 
     def next_chunk():
         if stop.is_set():

@@ -24,6 +24,7 @@ from fallsweep import results as results_io
 from fallsweep import scaleout
 from fallsweep import space as space_mod
 from fallsweep.config import SweepConfig, check_output_dir, load_config
+from fallsweep.backends import backend_of
 from fallsweep.engine import Engine
 
 
@@ -69,9 +70,7 @@ def _run_chunks(cfg, out_root, samples, engine, n_steps, devs, cluster, progress
     run_dir = out_root / cfg.name
     where = cluster.describe() if cluster is not None else {"devices": [str(d) for d in devs]}
     record = results_io.run_record(cfg, {
-        "backend": cfg.backend,
-        "platform": "cpu" if cfg.backend == "native" else jax.default_backend(),
-        "device": "cpu (MuJoCo C, all cores)" if cfg.backend == "native" else str(jax.devices()[0]),
+        **backend_of(cfg.backend).describe(),
         "n_steps": n_steps, "dt_s": cfg.simulation.dt_s, **where})
     store = results_io.ChunkStore(run_dir, cfg.hash(), record)
     with store.writing():

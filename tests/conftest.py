@@ -16,6 +16,11 @@ from fallsweep import Environment, Subject, build_model  # noqa: E402
 
 TEST_DURATION_S = 1.5
 TEST_EVERY = 10
+#: the largest step of the shared models: the earlier 2^-11 s default, so that the engine
+#: comparisons on fixed steps of model.dt (C against MJX, float32 against float64) keep
+#: comparing on a step that resolves the contacts; the package's default is 2^-8 s (T13),
+#: a largest step for the adaptive scheme only
+TEST_DT = 2.0 ** -11
 
 
 @pytest.fixture(scope="session")
@@ -25,12 +30,13 @@ def hybrid3():
 
 @pytest.fixture(scope="session")
 def floor_model(hybrid3):
-    return build_model(hybrid3, Environment())
+    return build_model(hybrid3, Environment(), dt=TEST_DT)
 
 
 @pytest.fixture(scope="session")
 def platform_model(hybrid3):
-    return build_model(hybrid3, Environment(platform_height_m=1.5, platform_edge_x_m=0.25))
+    return build_model(hybrid3, Environment(platform_height_m=1.5, platform_edge_x_m=0.25),
+                       dt=TEST_DT)
 
 
 def lying_supine_qpos(model, height_m=None):

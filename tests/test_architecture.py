@@ -20,7 +20,7 @@ LAYERS = {
     "fallsweep.native": 1, "fallsweep.physics": 1,
     "fallsweep.space": 2, "fallsweep.config": 2,
     "fallsweep.results": 3, "fallsweep.scenario": 3,
-    "fallsweep.engine": 4,
+    "fallsweep.backends": 4, "fallsweep.engine": 4,
     "fallsweep.scaleout": 5,
     "fallsweep.sweep": 6, "fallsweep.inverse": 6, "fallsweep.validation": 6,
     "fallsweep.viz": 7,
@@ -119,3 +119,30 @@ def test_the_scan_sees_function_level_imports(tmp_path):
     p.write_text("def f():\n    from fallsweep.cli import main\n    return main\n")
     assert _imports(p, "fallsweep.body.x", {"fallsweep.cli"}) == {"fallsweep.cli"}
     assert _layer("fallsweep.cli") > _layer("fallsweep.body.x")
+
+
+#: where a backend's name may be compared: the backends themselves and the physics under them
+_BACKEND_HOMES = ("fallsweep.backends", "fallsweep.physics", "fallsweep.native")
+
+
+def _names_compared(node) -> set[str]:
+    """String constants an ``ast.Compare`` compares with (directly or in a tuple/list/set)."""
+    out = set()
+    for side in [node.left, *node.comparators]:
+        items = side.elts if isinstance(side, (ast.Tuple, ast.List, ast.Set)) else [side]
+        out |= {i.value for i in items if isinstance(i, ast.Constant) and isinstance(i.value, str)}
+    return out
+
+
+def test_no_backend_string_tests_outside_the_backends():
+    """The backend is an object with one protocol (fallsweep.backends, issue 33): no module
+    outside it compares a backend's name to ask which one it is."""
+    from fallsweep.backends import BACKEND_NAMES
+    bad = []
+    for name, path in _modules().items():
+        if name.startswith(_BACKEND_HOMES):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Compare) and _names_compared(node) & set(BACKEND_NAMES):
+                bad.append(f"{name}:{node.lineno}")
+    assert not bad, bad

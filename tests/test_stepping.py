@@ -64,7 +64,7 @@ def test_fixed_half_millisecond_step_is_what_the_adaptive_step_corrects(s4):
     cfg = load_config(S4, S4_NOMINAL)
     sc = scenario_of(cfg)
     rows = space_mod.sample(cfg.space, cfg.plan, cfg.n_samples, cfg.seed)
-    old = sc.static._replace(adaptive=False, theta=1.0)
+    old = sc.static._replace(adaptive=False, theta=1.0, dt=2.0 ** -11)
     r = native.rollouts_native(old, sc.model, sc.inputs(rows), 2048, sc.head, sc.torso)
     fine = s4[1]["injury.head.peak_force_N"]
     old_err = float(r["peak_force"][0, sc.head]) / fine - 1.0

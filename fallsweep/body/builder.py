@@ -33,9 +33,10 @@ from .environment import Environment
 from .joints import DOFS, N_HINGE, damping_Nms_per_rad, rom_rad
 from .segments import PARENT, TREE_ORDER
 
-#: default largest integration step (s): fallsweep.physics.stepping.DT_MAX_S (2^-11 s); the
-#: adaptive scheme refines it in impacts (docs/decisions.md T1-T6).
-DEFAULT_DT = 2.0 ** -11
+#: default largest integration step (s): fallsweep.physics.scheme.DT_MAX_S (2^-8 s); the
+#: adaptive scheme refines it where the error control or an impact asks (docs/decisions.md
+#: T1-T6, T13).
+DEFAULT_DT = 2.0 ** -8
 
 
 _RGBA = {

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fallsweep.backends import BACKEND_NAMES
 from fallsweep.config import CASE_DIR, SCHEMA, SweepConfig, load_config
 from fallsweep.errors import InputError, fail, file_text
 from fallsweep.inverse.observation import Observation, load_document
@@ -54,7 +55,7 @@ CASE_OPTIONS = {"budget": 256, "method": "cem", "seed": 0, "top_k": 10, "unknown
                 "ess_target": 10.0, "nuisance": True, "replicates": None,
                 "replicate_backends": None, "max_falls": None, "max_wall_s": None}
 #: the engines a replicate may run on (``replicate_backends``; fallsweep.config's backends)
-BACKENDS = ("mjx", "native")
+BACKENDS = BACKEND_NAMES
 #: the posterior rules (fallsweep.inverse.posterior)
 POSTERIORS = ("likelihood", "abc")
 #: most falls one search may simulate (the sweep config's limit on n_samples)

@@ -84,6 +84,7 @@ import pandas as pd
 from fallsweep import results as results_io
 from fallsweep import scaleout
 from fallsweep.config import SweepConfig, load_config
+from fallsweep.backends import backend_of
 from fallsweep.engine import GPU_CHUNK_MAX, Engine
 from fallsweep.scenario import Scenario, scenario_key
 from fallsweep.errors import InputError, fail
@@ -742,8 +743,8 @@ def _plan(cfg: SweepConfig, o: Mapping, sspace: SearchSpace, added: list) -> dic
     backends = list(o.get("replicate_backends") or [cfg.backend])
     cfgs = {b: cfg if b == cfg.backend else load_config(cfg, [f"backend={b}"])
             for b in dict.fromkeys(backends)}
-    platform = "cpu" if all(c.backend == "native" for c in cfgs.values()) \
-        else jax.default_backend()
+    # the platform the floats come from: a replicate on a device platform makes it that one
+    platform = next((p for p in (backend_of(b).platform() for b in cfgs) if p != "cpu"), "cpu")
     n_rep = o.get("replicates")
     if n_rep is None:
         n_rep = 1 if method == "grid" else max(reps_mod.default_replicates(platform),
@@ -863,9 +864,8 @@ def summarize(loop: SearchLoop, obs, cfg: SweepConfig, o: Mapping, plan: Mapping
     record = results_io.run_record(cfg, {
         "n_samples": int(len(table)),
         "seeds": {"plan": cfg.seed, "search": o["seed"], "replicates": plan["seeds"]},
-        "backend": cfg.backend,
+        **backend_of(cfg.backend).describe(),
         "platform": plan["platform"],
-        "device": str(jax.devices()[0]),
         "n_steps": n_steps, "dt_s": cfg.simulation.dt_s,
         "inverse": {
             "method": o["method"], "budget": o["budget"], "seed": o["seed"],

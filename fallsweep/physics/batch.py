@@ -271,6 +271,13 @@ def chunk_advance(static: Static, mx: mjx.Model, inputs: FallInputs, state: Stat
                          (mx, inputs, state, k, n_steps, until), donate=(2,))
 
 
+def chunk_ended(static: Static, state: State, n_steps: int):
+    """(B,) bool device array: which falls of a chunk of ``n_steps`` have ended (at their end
+    or at rest, :func:`ended`); the exported program lane refill reads every round."""
+    return exported.call("ended", ended_batch, {"static": static},
+                         (state, jnp.int32(static.end_ticks(n_steps))))
+
+
 def chunk_finish(static: Static, state: State, torso: int) -> dict:
     return exported.call("finish", finish_batch, {"static": static, "torso": torso}, (state,))
 

@@ -8,14 +8,17 @@ from __future__ import annotations
 
 import math
 
-#: Step levels below dt_max: the finest step is dt_max / 64 (7.6 us at the default 0.49 ms).
-LEVELS = 6
-#: The default maximum step: 2^-11 s = 0.488 ms (within 3 % of the earlier fixed 0.5 ms; a power
-#: of two so that the tick of 7.63 us and every step are exact binary fractions of a second).
-DT_MAX_S = 2.0 ** -11
-#: Allowed maximum steps (s): below 0.12 ms the adaptive scheme gains nothing; above 1 ms the
-#: coarse level under-resolves the swing of the limbs in flight (docs/decisions.md T5).
-DT_MAX_RANGE_S = (1.0e-4, 1.0e-3)
+#: Step levels below dt_max: the finest step is dt_max / 512 (7.6 us at the default 3.9 ms).
+LEVELS = 9
+#: The default maximum step: 2^-8 s = 3.9 ms (decision T13: at rest and in slow motion the error
+#: control takes it once the friction is integrated implicitly (T11); before, 2^-11 s, which
+#: every fall took at rest); a power of two, so that the tick of 2^-17 s = 7.63 us and every
+#: step are exact binary fractions of a second.
+DT_MAX_S = 2.0 ** -8
+#: Allowed maximum steps (s): below 0.12 ms the adaptive scheme gains nothing; above 2^-8 s the
+#: friction anchors' springs (up to about 600 rad/s on a loaded foot) are no longer resolved
+#: (docs/decisions.md T5, T13).
+DT_MAX_RANGE_S = (1.0e-4, 2.0 ** -8)
 #: Default local error tolerance (m, or rad at 1 m): bench/convergence.py.
 TOLERANCE_M = 3.0e-7
 #: looser tolerances move the head peak of the 6 m platform fall by more than 2 % (1e-6: +3.2 %;

@@ -59,8 +59,7 @@ from fallsweep import results as results_io
 from fallsweep.config import load_config
 from fallsweep.engine import Engine, pad_rows
 from fallsweep.space import apply_mode_semantics
-from fallsweep.physics import batch as batch_mod
-from fallsweep.physics.native import rollouts_native_recorded
+from fallsweep.backends import BACKEND_NAMES, backend_of
 from fallsweep.physics.status import FLAGGED_STATUS
 from fallsweep.results import results_frame
 
@@ -186,45 +185,6 @@ def load_table(path) -> tuple[pd.DataFrame, dict, Path]:
     return df, rec, p
 
 
-def _replay_mjx(engine: Engine, inputs, n_steps: int, lane: int, every: int, dt: float,
-                progress: bool):
-    """The chunk through the sweep's own programs, stopping each time the clocks pass another
-    ``every`` largest steps of time (``until``, which never cuts a step): (results, the lane's
-    trajectory)."""
-    sc = engine.scenario
-    mx = engine.device_model()
-    inputs = jax.device_put(inputs)
-    state = batch_mod.chunk_start(sc.static, mx, inputs, sc.head)
-    take = lambda tree: jax.tree_util.tree_map(lambda a: np.asarray(a[lane]), tree)  # noqa: E731
-    # initial state, after the settle onto the start surface
-    qs, vs, samples = [np.asarray(state.d.qpos[lane])], [np.asarray(state.d.qvel[lane])], []
-    times = [0.0]
-    per = sc.static.end_ticks(every)
-    end = sc.static.end_ticks(n_steps)
-    budget = batch_mod.attempt_budget(n_steps)
-    j = 0
-    while int(np.min(np.asarray(state.clock.ticks))) < end:
-        j += 1
-        state = batch_mod.advance_chunk(sc.static, mx, inputs, state, budget, n_steps, sc.head,
-                                        until=j * per)
-        times.append(float(np.asarray(state.d.time[lane])))
-        qs.append(np.asarray(state.d.qpos[lane]))
-        vs.append(np.asarray(state.d.qvel[lane]))
-        samples.append(take(state.last))
-        if progress and len(samples) % 100 == 0:
-            print(f"replay: {min(j * every, n_steps)}/{n_steps} steps of time", flush=True)
-    res = batch_mod.chunk_finish(sc.static, state, sc.torso)
-    # sample j >= 1: the state when the clock passed frame j (qpos, qvel, time) and the last
-    # step taken then (the rest); sample 0 is the initial state, shown with the first frame's
-    # forces
-    traj = {k: np.stack([getattr(s, k) for s in samples]) for k in samples[0]._fields}
-    out = {"time_s": np.asarray(times), "qpos": np.stack(qs), "qvel": np.stack(vs)}
-    for k in traj:
-        if k not in out:
-            out[k] = np.concatenate([traj[k][:1], traj[k]])
-    return res, out
-
-
 def pick_row(table, spec: str) -> int:
     """Row of the unflagged fall with the largest ``COLUMN`` (``COLUMN:min``: smallest)."""
     df, _, path = load_table(table)
@@ -273,14 +233,17 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     # the JAX platform the table was made on ("platform"; records before 2026-12-16 kept it
     # under "backend", beside config.backend); the native backend runs the same on any host
     platform = rec.get("platform")
-    if platform is None and rec.get("backend") not in (None, "mjx", "native"):
+    if platform is None and rec.get("backend") not in (None, *BACKEND_NAMES):
         platform = rec.get("backend")
     # an inverse search's replicate may have run on another backend (replicate_backends)
     backend = _row_backend(df, rec, row) or rec.get("config", {}).get("backend", "mjx")
-    mjx_run = backend == "mjx"
-    if mjx_run and platform is not None and platform != jax.default_backend():
-        raise ReplayError(f"{path}: simulated with MJX on {platform!r}, this process runs "
-                          f"JAX on {jax.default_backend()!r}; replay on the run's platform")
+    try:
+        impl = backend_of(backend)
+    except ValueError as exc:
+        raise ReplayError(f"{path}: {exc}") from None
+    if impl.platform_bound and platform is not None and platform != impl.platform():
+        raise ReplayError(f"{path}: simulated with {backend} on {platform!r}, this process "
+                          f"runs it on {impl.platform()!r}; replay on the run's platform")
     try:
         cfg = load_config(rec["config"])
     except ValueError as exc:
@@ -309,11 +272,7 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     inputs = sc.inputs(batch)
     lane_inputs = jax.tree_util.tree_map(lambda a: np.asarray(a)[lane], inputs)
     dt = float(cfg.simulation.dt_s)
-    if cfg.backend == "native":
-        res, out = rollouts_native_recorded(sc.static, sc.model, inputs, n_steps, sc.head,
-                                            sc.torso, lane, every)
-    else:
-        res, out = _replay_mjx(engine, inputs, n_steps, lane, every, dt, progress)
+    res, out = engine.recorded(inputs, n_steps, lane, every, progress)
     res = {k: np.asarray(v)[: len(rows)] for k, v in res.items()}
     frame = results_frame(rows.reset_index(drop=True), res, sc)
     replayed = frame.iloc[lane]
