@@ -41,6 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
+from mujoco.mjx._src import passive as mjx_passive, smooth as mjx_smooth, support as mjx_support
 from mujoco.mjx._src.forward import _advance  # semi-implicit position update of mjx.euler
 
 from fallsweep.body.contacts import SELF_CONTACT, ContactLaw, environment_laws
@@ -322,6 +323,32 @@ def applied_forces(static: Static, params: PhysicsParams, ctrl: Controls, t, qpo
     return qfrc, xfrc, out, K, C
 
 
+def fwd_position(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """What the step reads of mjx.fwd_position: kinematics, the bodies' com frames (cdof,
+    subtree_com) and the composite inertia (the mass matrix qM).  MJX's own also factors qM,
+    runs the collision driver (the model has no MuJoCo contacts: fallsweep computes its own,
+    decision C1), builds constraints, tendons, cameras and transmissions: none of which the
+    step uses (it solves its own matrix, below), so they are not computed (issue 33 item 3)."""
+    d = mjx_smooth.kinematics(m, d)
+    d = mjx_smooth.com_pos(m, d)
+    return mjx_smooth.crb(m, d)
+
+
+def fwd_velocity(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """mjx.fwd_velocity without tendons and actuators (the model has neither): com velocities,
+    passive forces (the joints' damping, Table 4) and the bias forces (RNE)."""
+    d = mjx_smooth.com_vel(m, d)
+    d = mjx_passive.passive(m, d)
+    return mjx_smooth.rne(m, d)
+
+
+def smooth_force(m: mjx.Model, d: mjx.Data) -> jax.Array:
+    """mjx.fwd_acceleration's qfrc_smooth (passive - bias + applied, the body wrenches mapped
+    to the DoFs) without its solve with MuJoCo's factor: the step solves its own matrix."""
+    qfrc_applied = d.qfrc_applied + mjx_support.xfrc_accumulate(m, d)
+    return d.qfrc_passive - d.qfrc_bias + qfrc_applied
+
+
 def mjx_step(static: Static, m: mjx.Model, d: mjx.Data, params: PhysicsParams, ctrl: Controls,
              clock: stepping.Clock, end_ticks, anchor):
     """One attempted step of MJX with the seed's laws on the fall's clock (stepping).
@@ -333,14 +360,14 @@ def mjx_step(static: Static, m: mjx.Model, d: mjx.Data, params: PhysicsParams, c
     new clock; the anchors after the step)."""
     d0 = d
     events = event_ticks(static, ctrl)
-    d = mjx.fwd_position(m, d)
-    d = mjx.fwd_velocity(m, d)
+    d = fwd_position(m, d)
+    d = fwd_velocity(m, d)
     qfrc, xfrc, out, K, C = applied_forces(
         static, params, ctrl, d.time, d.qpos, d.qvel, d.geom_xpos, d.geom_xmat, m.geom_size,
         m.body_mass, d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.cdof, clock.ticks, events,
         anchor)
     d = d.replace(qfrc_applied=qfrc, xfrc_applied=xfrc)
-    d = mjx.fwd_acceleration(m, d)
+    d = d.replace(qfrc_smooth=smooth_force(m, d))
     if static.adaptive:
         floor = stepping.impact_level(static.dt, static.n_levels)
         clock = clock._replace(level=jnp.maximum(clock.level, stepping.contact_level(
