@@ -3,8 +3,8 @@
     python bench/adaptive_speed.py --old /path/to/old/tree --batches 4096,32768 --native 256
 
 For each configuration a fresh worker process runs the quickstart's push falls (3 s each)
-through ``batch.rollouts`` (MJX, the first call compiles, the best of ``--repeat`` timed calls
-after it counts) or ``native.rollouts_native`` (all cores):
+through ``batch.rollouts`` (MJX, a first call on short falls compiles, the best of ``--repeat``
+timed calls after it counts) or ``native.rollouts_native`` (all cores):
 
 * ``old``: the fallsweep tree given by ``--old`` (the fixed 0.5 ms backward-Euler-like step of
   commit 74c8ebb, 6,000 steps per 3 s fall), the baseline;
@@ -65,8 +65,8 @@ elif backend == "mjx":
     from mujoco import mjx
     mx = mjx.put_model(sc.model.mj_model)
     inp = jax.device_put(inp)
-    t0 = time.perf_counter()
-    r = B.rollouts(sc.static, mx, inp, n_steps, sc.head, sc.torso); jax.block_until_ready(r)
+    t0 = time.perf_counter()   # the first call compiles (on short falls: the same program)
+    r = B.rollouts(sc.static, mx, inp, max(32, n_steps // 60), sc.head, sc.torso); jax.block_until_ready(r)
     first = time.perf_counter() - t0
     ts = []
     for _ in range(repeat):

@@ -39,7 +39,8 @@ def main(argv=None):
     ap.add_argument("--old", required=True, help="the fixed-step tree (74c8ebb)")
     ap.add_argument("--today", default=None, help="the tree before the rest end (5b6490e)")
     ap.add_argument("--batch", type=int, default=32768)
-    ap.add_argument("--chunks", type=int, default=2)
+    ap.add_argument("--chunks", type=int, default=2, help="chunks of the 6 s run (lane refill)")
+    ap.add_argument("--chunks3", type=int, default=1, help="chunks of the 3 s run")
     ap.add_argument("--native", type=int, default=256)
     ap.add_argument("--skip", default="", help="comma list of rows to skip: fixed,new3,new6,native")
     ap.add_argument("--out", default=str(HERE / "bench" / "rest_speed.json"))
@@ -47,27 +48,29 @@ def main(argv=None):
     skip = set(filter(None, a.skip.split(",")))
     rows = []
 
+    meta = dict(date=time.strftime("%Y-%m-%d %H:%M"), cpus=os.cpu_count(),
+                command=" ".join(sys.argv))
+
     def run(label, tree, backend, batch, duration, chunks=1):
         t0 = time.perf_counter()
         r = _worker(Path(tree).resolve(), backend, batch, duration, 1, chunks)
         r.update(label=label, falls_per_s=r["falls"] / r["best_s"], wall_s=time.perf_counter() - t0)
         rows.append(r)
         print(json.dumps(r), flush=True)
+        # written after every row: a run cut off at its time limit keeps what it measured
+        Path(a.out).write_text(json.dumps(dict(meta=meta, runs=rows), indent=1))
         return r
 
-    if "fixed" not in skip:
-        run("fixed 0.5 ms, 3 s", a.old, "mjx", a.batch, 3.0)
-    if "new3" not in skip:
-        run("new, 3 s", HERE, "refill", a.batch, 3.0, a.chunks)
-    if "new6" not in skip:
-        run("new, 6 s", HERE, "refill", a.batch, 6.0, a.chunks)
     if "native" not in skip and a.native:
         run("native new, 6 s", HERE, "native", a.native, 6.0)
         if a.today:
             run("native 5b6490e, 6 s", a.today, "native", a.native, 6.0)
-    meta = dict(date=time.strftime("%Y-%m-%d %H:%M"), cpus=os.cpu_count(),
-                command=" ".join(sys.argv))
-    Path(a.out).write_text(json.dumps(dict(meta=meta, runs=rows), indent=1))
+    if "fixed" not in skip:
+        run("fixed 0.5 ms, 3 s", a.old, "mjx", a.batch, 3.0)
+    if "new3" not in skip:
+        run("new, 3 s", HERE, "refill" if a.chunks3 > 1 else "mjx", a.batch, 3.0, a.chunks3)
+    if "new6" not in skip:
+        run("new, 6 s", HERE, "refill", a.batch, 6.0, a.chunks)
     by = {r["label"]: r for r in rows}
     print("\n| run | falls | falls/s | attempts/fall mean (max) | accepted p5/p50/p95 | status ok |")
     print("|---|---|---|---|---|---|")
