@@ -118,6 +118,8 @@ class Backend:
     """The protocol (see the module docstring); the two classes below implement it."""
 
     name: str = ""
+    #: how messages name it
+    label: str = ""
     #: lanes kept busy across the chunks of a queue (lane refill)
     keeps_lanes_busy: bool = False
     #: its float results depend on the JAX platform (a replay must run on the run's)
@@ -165,6 +167,7 @@ class NativeBackend(Backend):
     (fallsweep.physics.native); no MJX model is ever built."""
 
     name = "native"
+    label = "the native backend"
 
     def describe(self) -> dict:
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
@@ -197,6 +200,7 @@ class MJXBackend(Backend):
     finish programs, exported once per chunk shape), float32; lane refill across chunks."""
 
     name = "mjx"
+    label = "MJX"
     keeps_lanes_busy = True
     platform_bound = True
 

@@ -175,10 +175,12 @@ def test_native_matches_mjx_float32(floor_model):
     """Float32 MJX vs float64 native, three standing falls (forward, backward, sideways) with a
     head impact, over TEST_DURATION_S = 1.5 s (one MJX compile, shared with test_engines).
     Tolerances: head peak force within 5 % relative, final segment CoM positions within 0.03 m,
-    the same status, and over the first 0.1 s max |qpos| difference below 1e-4 (m, rad).
-    Measured (2026-12, CPU): 0.3 %, 0.6 mm and 4e-5; float32 and float64 trajectories separate
-    chaotically after impacts in general, so the margins are wide and the check is on what a
-    sweep reports."""
+    the same status, and over the first 0.1 s max |qpos| difference below 5e-4 (m, rad).
+    Measured (2026-12, CPU): 0.3 %, 0.6 mm and 4e-5 before the friction entered the step matrix
+    (decision T11), 1.2e-4 since (a forward fall whose feet slip and stick in the first
+    50 ms; float64 MJX and C agree to 1e-6 over the same steps, tests/test_stepping.py);
+    float32 and float64 trajectories separate chaotically after impacts in general, so the
+    margins are wide and the check is on what a sweep reports."""
     model = floor_model
     static = dynamics.static_of(model)
     fixed = dynamics.static_of(model, adaptive=False)
@@ -210,7 +212,7 @@ def test_native_matches_mjx_float32(floor_model):
         _, traj = rollout.simulate(model, q0, v, params, dynamics.no_controls(),
                                    0.1, every=TEST_EVERY, settle=True, static=fixed)
         qj = np.asarray(traj.qpos, float)[:early]
-        assert np.abs(qj - np.array(q_early)[:, i]).max() < 1e-4
+        assert np.abs(qj - np.array(q_early)[:, i]).max() < 5e-4
         pj, pn = float(res_j["peak_force"][head]), float(res_n["peak_force"][i, head])
         assert pj > 1000.0 and pn > 1000.0, (pj, pn)          # the head did hit the floor
         assert abs(pn - pj) <= 0.05 * pj, (i, pn, pj)
@@ -286,8 +288,10 @@ def test_native_sweep_table_and_its_replay_are_exact(tmp_path):
     rp = replay(table, 4, every=7)
     assert rp.exact, rp.mismatches
     assert np.float32(rp.traj["qpos"][-1][0]) == df.iloc[4]["final.root.x_m"]
-    dt = 2.0 ** -11
-    assert rp.traj["time_s"][-1] == pytest.approx(round(0.6 / dt) * dt, abs=1e-9)
+    from fallsweep.config import load_config
+    dt = load_config(cfg).simulation.dt_s          # the largest step: the fall's end is on it
+    assert rp.traj["time_s"][-1] <= round(0.6 / dt) * dt + 1e-9
+    assert rp.traj["time_s"][-1] == pytest.approx(df.iloc[4]["sim.end_time_s"], abs=1e-6)
 
 
 def _lane_spec(model):

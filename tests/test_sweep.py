@@ -237,5 +237,12 @@ def test_lane_refill_rows_are_the_one_call_chunks(push_table, single):
     queue = [(0, chunk_rows(samples, 0, 4)), (1, chunk_rows(samples, 1, 4))]
     assert list(eng.refill(lambda: queue.pop(0) if queue else None, 4, n,
                            cancel=lambda: True)) == []
-    with pytest.raises(ValueError, match="backend: lane refill is for the mjx backend"):
-        next(Engine.of(load_config({**PUSH, "backend": "native"})).refill(lambda: None, 4, n))
+    # the native backend has no lanes: its refill runs the queue's chunks one after the other
+    # (fallsweep.backends.Backend.refill), the same rows as one chunk at a time
+    nat = Engine.of(load_config({**PUSH, "backend": "native"}))
+    queue = [(0, chunk_rows(samples, 0, 4)), (1, samples.iloc[4:7].reset_index(drop=True))]
+    got = {i: nat.fetch(rows, res) for i, rows, res in nat.refill(
+        lambda: queue.pop(0) if queue else None, 4, n)}
+    pd.testing.assert_frame_equal(got[1], nat.run_chunk(samples.iloc[4:7].reset_index(drop=True),
+                                                        4, n), check_exact=True)
+    assert list(nat.refill(lambda: None, 4, n)) == []

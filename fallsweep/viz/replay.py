@@ -242,7 +242,7 @@ def replay(table, row: int, *, every: int = REPLAY_EVERY, progress: bool = False
     except ValueError as exc:
         raise ReplayError(f"{path}: {exc}") from None
     if impl.platform_bound and platform is not None and platform != impl.platform():
-        raise ReplayError(f"{path}: simulated with {backend} on {platform!r}, this process "
+        raise ReplayError(f"{path}: simulated with {impl.label} on {platform!r}, this process "
                           f"runs it on {impl.platform()!r}; replay on the run's platform")
     try:
         cfg = load_config(rec["config"])
