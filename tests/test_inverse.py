@@ -23,7 +23,7 @@ from fallsweep.inverse import search as S
 from fallsweep.inverse.discrepancy import MISSING_TERM, categorical_penalty, discrepancy
 from fallsweep.inverse.observation import Observation, mirror_segment
 
-N_STEPS = 4096      # 2.0 s of the largest step, 2^-11 s
+N_STEPS = 512       # 2.0 s of the largest step, 2^-8 s (stepping.DT_MAX_S)
 BATCH = 32
 BUDGET = 96                      # 3 CEM rounds of one batch each
 MATCH_DISTANCE_M = 0.3           # best match's landmarks within this of the observed ones

@@ -234,10 +234,13 @@ def contact_matrices(static: Static, out, cdof, c_root, n_env_kinds: int):
           - out.lin_cr[:n_env, None, None] * (vt[:n_env, :, None] * vt[:n_env, None, :]))
     W = jnp.stack([WK, WC], axis=1)
     Te = T[:n_env]
-    M6 = jnp.einsum("cai,csab,cbj->csij", Te, W, Te)                   # (C_env, 2, 6, 6)
+    # the contractions are over 3, 6 and G x 6 entries: written as products and sums (fused
+    # loops), not as dots (a batched GEMM per lane and contact is mostly launch and padding)
+    TW = jnp.sum(Te[:, None, :, :, None] * W[:, :, :, None, :], axis=2)        # (C, 2, 6, 3)
+    M6 = jnp.sum(TW[:, :, :, None, :] * Te.transpose(0, 2, 1)[:, None, None], axis=-1)
     M6 = M6.reshape(n_env_kinds, G, 2, 6, 6).sum(0)                    # (G, 2, 6, 6)
-    X = jnp.einsum("gvi,gsij->gsvj", Jg, M6)                           # (G, 2, nv, 6)
-    KC = jnp.einsum("gsvj,gwj->svw", X, Jg)                            # (2, nv, nv)
+    X = jnp.sum(Jg[:, None, :, :, None] * M6[:, :, None, :, :], axis=3)       # (G, 2, nv, 6)
+    KC = jnp.sum(X[:, :, :, None, :] * Jg[:, None, None, :, :], axis=(0, 4))  # (2, nv, nv)
     # self-contact pairs: rows of the relative point Jacobian
     pairs = np.asarray(static.pairs, np.int32).reshape(-1, 2)
     if len(pairs):
