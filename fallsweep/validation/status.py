@@ -80,16 +80,17 @@ VALIDATION: dict[str, Any] = {
         ("head vertical impact speed", 4.14, 2.34, 2.91, 0.86, "m/s", "Choi et al. 2015"),
         ("hip impact force, sideways", 0.85, 0.21, 4.0, 1.7, "kN", "Lim & Choi 2020"),
     ),
-    "dt_max_ms": 0.488,
+    "dt_max_ms": 3.906,
     "dt_converged": True,
     "impact_step_us": 15.3,
-    "convergence_head_peak_pct": 0.65,
-    "convergence_hic15_pct": 2.7,
-    "convergence_final_position_m": 0.015,
-    "dt_source": "bench/RESULTS.md 'Static friction (issue 16, decision C9)': nine reference "
-                 "falls (Table 6 on the certified floor, the human checks, 3 m and 6 m) against "
-                 "fixed 15 and 7.6 us steps with Richardson extrapolation; head peaks within "
-                 "0.65 %, HIC15 within 2.7 % (human sideways), final positions within 1.5 cm",
+    "convergence_head_peak_pct": 1.4,
+    "convergence_hic15_pct": 3.0,
+    "convergence_final_position_m": 0.024,
+    "dt_source": "bench/RESULTS.md 'Falls that end at rest, friction in the step matrix, the "
+                 "backend protocol (issue 33, 2026-12-22)': nine reference falls (Table 6 on "
+                 "the certified floor, the human checks, 3 m and 6 m) against fixed 15 and "
+                 "7.6 us steps with Richardson extrapolation; head peaks within 1.4 % (Table 6 "
+                 "S2 +1.33 %), HIC15 within 3.0 % (S2 +2.98 %), final positions within 2.4 cm",
     "old_step_low_pct": 26.0,
     # float32 MJX against float64 native on the quickstart's 256 falls (bench/RESULTS.md
     # 'Static friction', bench/engines_agreement_c9.json): medians and 90th percentiles of
