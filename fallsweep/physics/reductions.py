@@ -69,18 +69,18 @@ REST_WINDOW_S = 0.3
 #: rest end (decision T10): a fall ends once every segment CoM has also stayed within this
 #: distance of where it was when it last moved by more (a second, tighter anchor), for
 #: REST_END_HOLD_S: the status ball (2 cm) still admits a creep of about 1 cm/s, which moved
-#: the final positions by up to 12 mm when the quickstart's falls ran on to 6 s; with 0.5 mm
-#: held for 0.3 s the worst of 64 falls moved on by 0.96 mm, with 1 mm held 0.3 s by 2.5 mm
-#: (native, bench/RESULTS.md "Rest end")
-REST_END_DISPLACEMENT_M = 5.0e-4
+#: the final positions by up to 12 mm when the quickstart's falls ran on to 6 s; with 0.3 mm
+#: held for 0.5 s the worst of 64 falls moved on by 0.39 mm (0.5 mm held 0.5 s: 1.8 mm; 0.3 mm
+#: held 0.3 s: 2.1 mm; native, with the steps of T11-T13, bench/RESULTS.md "Rest end")
+REST_END_DISPLACEMENT_M = 3.0e-4
 #: and the status test has held this much longer than its window: the native engine keeps its
 #: own float64 record of when the body last moved, which may differ by a step or two from the
 #: float32 reductions' (a drift that crosses 2 cm within rounding), so a fall it ends is
 #: always ``ok`` in the table
 REST_END_MARGIN_S = 0.05
-#: how long the rest end's ball must hold (as long as the status window: a rocking slower
-#: than the torso's 1.9 Hz would be seen by neither)
-REST_END_HOLD_S = 0.3
+#: how long the rest end's ball must hold (longer than the status window: a slow creep of a
+#: lying body below 0.3 mm in 0.3 s still added up to 2 mm by 6 s)
+REST_END_HOLD_S = 0.5
 BRIC_CRIT_RADPS = (66.25, 56.45, 42.87)   #: Takhounts et al. (2013)
 
 
@@ -106,7 +106,7 @@ class Carry(NamedTuple):
     head_peak_w_axes: jax.Array  # (3,) peak |w_i| in the head frame
     last_moving: jax.Array       # time of the last anchor reset (the body moved)
     rest_anchor: jax.Array       # (G, 3) segment CoM positions at that time
-    last_settling: jax.Array     # the same for the rest end's 0.5 mm ball (T10)
+    last_settling: jax.Array     # the same for the rest end's 0.3 mm ball (T10)
     settle_anchor: jax.Array     # (G, 3)
     max_depth: jax.Array
     max_speed: jax.Array
