@@ -320,9 +320,13 @@ def convergence(output_dir=None, overrides=()) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+#: the fixed step of the engines' identity check (the earlier largest step, 2^-11 s)
+ENGINES_DT_S = 2.0 ** -11
+
+
 def engines_agreement(base_overrides, horizon_s: float = 1.5) -> dict:
     """MJX vs MuJoCo C (same laws, fallsweep.physics.reference_c) on scenario 4's nominal fall,
-    on the same fixed steps of the largest step (an engine identity check, not a converged
+    on the same fixed steps of ENGINES_DT_S (an engine identity check, not a converged
     result): max |qpos| difference over the first ``horizon_s`` and the head peak force of
     each."""
     import jax
@@ -338,11 +342,13 @@ def engines_agreement(base_overrides, horizon_s: float = 1.5) -> dict:
 
     cfg = load_config(config_path(4), base_overrides)
     sc = scenario_of(cfg)
-    static = sc.static._replace(adaptive=False)
+    # fixed steps of ENGINES_DT_S: an identity check needs a step that resolves the contacts
+    # on both engines (the adaptive scheme's largest step, 2^-8 s, does not, decision T13)
+    static = sc.static._replace(adaptive=False, dt=ENGINES_DT_S)
     rows = space_mod.sample(cfg.space, cfg.plan, cfg.n_samples, cfg.seed)
     inp = dynamics.canonical(jax.tree_util.tree_map(lambda a: a[0], sc.inputs(rows)))
     mx = mjx.put_model(sc.model.mj_model)
-    n = int(round(horizon_s / sc.model.dt))
+    n = int(round(horizon_s / ENGINES_DT_S))
     res, tr = rollout_recorded(static, mx, inp, n, 1, sc.head, sc.torso)
     d0 = initial_data(static, with_body(mx, inp.body), inp)
     st = CStepper(sc.model, inp.params, inp.ctrl, static)
