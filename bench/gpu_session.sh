@@ -3,7 +3,11 @@
 # machine from the repository root with `.whl` (cp312 wheels) and `.oldtree` (git archive 74c8ebb,
 # the fixed-step baseline) carried; every step has its own time limit so that one slow step
 # leaves the others' logs in $OUT.
-#   bash bench/gpu_session.sh [speed32k|speed16k|speed8k|speed|e2e|latency|inverse ...]
+#   bash bench/gpu_session.sh [rest|profile|speed32k|speed16k|speed8k|speed|e2e|latency|inverse ...]
+# rest: issue 33's benchmark (bench/rest_speed.py: the fixed-step baseline .oldtree = 74c8ebb,
+# 3 s and 6 s falls at batch 32,768 through lane refill, the native backend on the host's cores
+# against .today = 5b6490e; carry .whl .oldtree .today; about 520 s on one H100, so a 6 s-only
+# call is FS_REST_SKIP=fixed,new3,native); profile: the cost of one attempt (bench/attempt_profile.py)
 # speed32k: issue 15's baseline batch (32,768) and the native backend on the same host (16k, 8k:
 # smaller batches for a short device budget; FS_SPEED_TIMEOUT, default 430 s); speed:
 # batch 4,096 with lane refill; e2e and latency: issue 14 item 6; inverse: issue 17's survey
@@ -29,6 +33,12 @@ for s in $steps; do
              timeout ${FS_SPEED_TIMEOUT:-430} python3 bench/adaptive_speed.py --old .oldtree --batches $b \
              --native 256 --duration 3.0 --refill-chunks 0 --out "$OUT/adaptive_speed_gpu_$s.json" 2>&1 \
              | tee "$OUT/$s.log" ;;
+    rest) timeout ${FS_REST_TIMEOUT:-530} python3 bench/rest_speed.py --old .oldtree --today .today \
+             --batch ${FS_REST_BATCH:-32768} --chunks ${FS_REST_CHUNKS:-2} --chunks3 1 --native 256 \
+             ${FS_REST_SKIP:+--skip $FS_REST_SKIP} --out "$OUT/rest_speed_gpu.json" 2>&1 \
+             | tee "$OUT/rest.log" ;;
+    profile) timeout 200 python3 bench/attempt_profile.py --batch ${FS_REST_BATCH:-32768} --warm 1500 \
+             --reps 20 --out "$OUT/attempt_profile.json" 2>&1 | tee "$OUT/profile.log" ;;
     speed) timeout 280 python3 bench/adaptive_speed.py --old .oldtree --batches 4096 --native 256 \
              --duration 3.0 --refill-chunks 3 --out "$OUT/adaptive_speed_gpu.json" 2>&1 \
              | tee "$OUT/speed.log" ;;
