@@ -31,33 +31,34 @@ VALIDATION: dict[str, Any] = {
               "error comes from (issue 16, decision V5)' and 'Static friction (issue 16, "
               "decision C9)', 2026-12-17; docs/decisions.md, sections Validation (V2, V3, V5, "
               "V6), Time stepping (T1-T9) and I7; README.md 'Reading the numbers'",
-    "date": "2026-12-17",
+    "date": "2026-12-22",
     "run": "fallsweep validate --full --backend native: 16 falls per scenario, 2.0 s, adaptive "
-           "step, CPU, 2026-12-17 (the contact laws of C8 and C9)",
+           "step, CPU, 2026-12-22 (the contact laws of C8 and C9, the step of T10-T13; the "
+           "2026-12-17 run on the earlier step gave the same table within 0.9 points)",
     "table6_source": "seed Table 6; experiment: Hajiaghamemar et al. (2015) Ann Biomed Eng "
                      "43:2143 (Hybrid III standing falls), mean +- SD",
     # scenario, description, experiment kN, experiment SD kN, seed model kN,
     # fallsweep mean kN, error % of fallsweep vs experiment, within 1 SD of the experiment
     "table6": (
-        (1, "backward, hip flexion", 22.8, 2.1, 22.9, 17.0, -25.3, False),
-        (2, "backward, no hip flexion", 14.9, 4.6, 14.83, 22.4, 50.0, False),
-        (3, "forward, knee flexion", 20.3, 3.7, 21.46, 28.9, 42.2, False),
-        (4, "forward, no knee flexion", 21.6, 6.1, 24.0, 27.3, 26.4, True),
-        (5, "lateral, left upper arm deactivated", 17.1, 2.2, 18.6, 20.3, 18.4, False),
+        (1, "backward, hip flexion", 22.8, 2.1, 22.9, 17.0, -25.5, False),
+        (2, "backward, no hip flexion", 14.9, 4.6, 14.83, 22.5, 50.8, False),
+        (3, "forward, knee flexion", 20.3, 3.7, 21.46, 28.8, 42.1, False),
+        (4, "forward, no knee flexion", 21.6, 6.1, 24.0, 27.3, 26.3, True),
+        (5, "lateral, left upper arm deactivated", 17.1, 2.2, 18.6, 20.2, 18.3, False),
     ),
-    "mean_abs_error_pct": 32.5,
+    "mean_abs_error_pct": 32.6,
     "seed_mean_abs_error_pct": 5.3,
     "target_mean_abs_error_pct": 5.0,
-    "worst_error_pct": 50.0,
+    "worst_error_pct": 50.8,
     "seed_worst_error_pct": 11.0,
     # the same run, every head meeting the floor alone at its fall's mean vertical head speed
     # on the head-drop law (table6.head_alone_kN): the most a neck passing no axial load could
     # change (decision V6)
-    "head_alone_mean_abs_error_pct": 21.2,
+    "head_alone_mean_abs_error_pct": 21.3,
     # the same run, "peak head force" read as head mass x peak acceleration (the source does not
-    # say which it is; `validate` prints both): validate --full, 2026-12-17, commit e603eb8
-    "head_mass_acc_kN": (16.3, 20.5, 15.0, 13.0, 19.7),
-    "head_mass_acc_mean_abs_error_pct": 29.4,
+    # say which it is; `validate` prints both): validate --full, 2026-12-22 (issue 33's step)
+    "head_mass_acc_kN": (16.3, 20.6, 15.0, 13.0, 19.7),
+    "head_mass_acc_mean_abs_error_pct": 29.5,
     "tuned": "Nothing was tuned against Table 6: every scenario runs on the certified floor, the "
              "ground contact of the 49 CFR 572.32 head drop (decision V3, which withdrew the "
              "earlier 0.5 x floor stiffness, V1)",
@@ -77,7 +78,7 @@ VALIDATION: dict[str, Any] = {
     "human_checks": (
         ("pelvis vertical impact speed", 1.81, 1.14, 2.14, 0.63, "m/s",
          "Choi et al. 2015, 25 real falls"),
-        ("head vertical impact speed", 4.14, 2.34, 2.91, 0.86, "m/s", "Choi et al. 2015"),
+        ("head vertical impact speed", 4.14, 2.33, 2.91, 0.86, "m/s", "Choi et al. 2015"),
         ("hip impact force, sideways", 0.85, 0.21, 4.0, 1.7, "kN", "Lim & Choi 2020"),
     ),
     "dt_max_ms": 3.906,
